@@ -1,0 +1,230 @@
+"""Efficiency of energy harvesting (paper section 3, eq. 12-16; MODEL.md section 5).
+
+- Periodic excitation: ``eta_P = E_ele / E_mec`` with energies per cycle averaged over the
+  run's whole cycles (eq. 12); peak powers ``P_hat = max P(t)`` within a cycle (eq. 15),
+  averaged over cycles.
+- Stochastic excitation: ``eta_NP = P_ele_avg / P_mec_avg`` (eq. 13).
+
+``P_mec = F x'`` and ``P_ele = v_p i_p`` (eq. 14). The *net* mechanical power ``mean(F x')``
+closes the energy balance; the *input* power ``mean(max(F x', 0))`` is what flows into the
+stack, and both efficiencies are quoted against it. Ideal figures come from the exact
+per-step energy integrals of the simulation; measured ones from the measured samples with
+Simpson's rule, as in the lab.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .measurement import simpson_integral
+
+__all__ = [
+    'PowerFigures',
+    'EnergyBalance',
+    'EfficiencyReport',
+    'IdealSignals',
+    'MeasuredSignals',
+    'ideal_figures',
+    'measured_figures',
+    'energy_balance',
+    'cycle_bounds',
+]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PowerFigures:
+    """Run averages [W] and, for periodic runs, per-cycle energies [J] and peaks [W]."""
+
+    P_ele_W: float
+    P_mec_net_W: float
+    P_mec_in_W: float
+    eta_NP: float
+    E_ele_J: float | None = None
+    E_mec_in_J: float | None = None
+    P_ele_peak_W: float | None = None
+    P_mec_peak_W: float | None = None
+    eta_P: float | None = None
+    cycles: int | None = None
+
+    def to_dict(self) -> dict[str, float | int]:
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+
+@dataclass(frozen=True)
+class EnergyBalance:
+    """``E_mec_net = E_ele + E_damping + E_hysteresis + dE_stored`` over a run [J].
+
+    ``relative_residual`` is the residual over the total of what was dissipated or harvested.
+    """
+
+    mechanical_net_J: float
+    electrical_J: float
+    damping_J: float
+    hysteresis_J: float
+    stored_change_J: float
+    residual_J: float
+    relative_residual: float
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class EfficiencyReport:
+    """What the efficiency monitor reports: ideal and measured figures and the energy balance."""
+
+    duration_s: float
+    samples: int
+    period_s: float | None
+    ideal: PowerFigures
+    measured: PowerFigures | None
+    energy_balance: EnergyBalance
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            'duration_s': self.duration_s,
+            'samples': self.samples,
+            'period_s': self.period_s,
+            'ideal': self.ideal.to_dict(),
+            'measured': None if self.measured is None else self.measured.to_dict(),
+            'energy_balance': self.energy_balance.to_dict(),
+        }
+
+
+@dataclass
+class IdealSignals:
+    """Samples of the port variables and the exact energy of each interval ending at a sample."""
+
+    sample_period_s: float
+    force: FloatArray
+    velocity: FloatArray
+    voltage: FloatArray
+    current: FloatArray
+    step_mechanical_J: FloatArray
+    step_electrical_J: FloatArray
+    step_damping_J: FloatArray
+    step_hysteresis_J: FloatArray
+
+
+@dataclass
+class MeasuredSignals:
+    """Measured (filtered, quantised) force, velocity, voltage and current samples."""
+
+    sample_period_s: float
+    force: FloatArray
+    velocity: FloatArray
+    voltage: FloatArray
+    current: FloatArray
+
+
+def _ratio(num: float, den: float) -> float:
+    return num / den if den > 0.0 else math.nan
+
+
+def cycle_bounds(n_samples: int, sample_period_s: float, period_s: float) -> list[tuple[int, int]]:
+    """Sample index pairs ``(first, last)`` of each whole cycle of ``period_s`` in the run."""
+    duration = (n_samples - 1) * sample_period_s
+    n_cycles = int(math.floor(duration / period_s + 1e-9))
+    edges = [int(round(c * period_s / sample_period_s)) for c in range(n_cycles + 1)]
+    return [(edges[c], min(edges[c + 1], n_samples - 1)) for c in range(n_cycles)]
+
+
+def ideal_figures(signals: IdealSignals, period_s: float | None) -> PowerFigures:
+    """Figures from the exact per-step energies (peaks from the sampled powers)."""
+    n = signals.force.size
+    duration = (n - 1) * signals.sample_period_s
+    e_mec = np.asarray(signals.step_mechanical_J)
+    e_ele = np.asarray(signals.step_electrical_J)
+    e_mec_in = np.maximum(e_mec, 0.0)
+    p_ele = float(np.sum(e_ele)) / duration
+    p_in = float(np.sum(e_mec_in)) / duration
+    base = PowerFigures(
+        P_ele_W=p_ele,
+        P_mec_net_W=float(np.sum(e_mec)) / duration,
+        P_mec_in_W=p_in,
+        eta_NP=_ratio(p_ele, p_in),
+    )
+    if period_s is None:
+        return base
+    bounds = cycle_bounds(n, signals.sample_period_s, period_s)
+    if not bounds:
+        return base
+    p_mec_t = signals.force * signals.velocity
+    p_ele_t = signals.voltage * signals.current
+    # interval i ends at sample i, so a cycle [a, b] owns intervals a+1 .. b
+    cum_ele = np.concatenate([[0.0], np.cumsum(e_ele[1:])])
+    cum_in = np.concatenate([[0.0], np.cumsum(e_mec_in[1:])])
+    e_ele_c = [cum_ele[b] - cum_ele[a] for a, b in bounds]
+    e_in_c = [cum_in[b] - cum_in[a] for a, b in bounds]
+    e_ele_mean = float(np.mean(e_ele_c))
+    e_in_mean = float(np.mean(e_in_c))
+    return PowerFigures(
+        **{k: v for k, v in base.to_dict().items()},
+        E_ele_J=e_ele_mean,
+        E_mec_in_J=e_in_mean,
+        P_ele_peak_W=float(np.mean([p_ele_t[a : b + 1].max() for a, b in bounds])),
+        P_mec_peak_W=float(np.mean([p_mec_t[a : b + 1].max() for a, b in bounds])),
+        eta_P=_ratio(e_ele_mean, e_in_mean),
+        cycles=len(bounds),
+    )
+
+
+def measured_figures(signals: MeasuredSignals, period_s: float | None) -> PowerFigures:
+    """Figures from measured samples with Simpson's rule, as the lab computed them."""
+    h = signals.sample_period_s
+    n = signals.force.size
+    duration = (n - 1) * h
+    p_mec = signals.force * signals.velocity
+    p_in = np.maximum(p_mec, 0.0)
+    p_ele = signals.voltage * signals.current
+    mean_ele = simpson_integral(p_ele, h) / duration
+    mean_in = simpson_integral(p_in, h) / duration
+    base = PowerFigures(
+        P_ele_W=mean_ele,
+        P_mec_net_W=simpson_integral(p_mec, h) / duration,
+        P_mec_in_W=mean_in,
+        eta_NP=_ratio(mean_ele, mean_in),
+    )
+    if period_s is None:
+        return base
+    bounds = cycle_bounds(n, h, period_s)
+    if not bounds:
+        return base
+    e_ele_c = [simpson_integral(p_ele[a : b + 1], h) for a, b in bounds]
+    e_in_c = [simpson_integral(p_in[a : b + 1], h) for a, b in bounds]
+    e_ele_mean = float(np.mean(e_ele_c))
+    e_in_mean = float(np.mean(e_in_c))
+    return PowerFigures(
+        **{k: v for k, v in base.to_dict().items()},
+        E_ele_J=e_ele_mean,
+        E_mec_in_J=e_in_mean,
+        P_ele_peak_W=float(np.mean([p_ele[a : b + 1].max() for a, b in bounds])),
+        P_mec_peak_W=float(np.mean([p_mec[a : b + 1].max() for a, b in bounds])),
+        eta_P=_ratio(e_ele_mean, e_in_mean),
+        cycles=len(bounds),
+    )
+
+
+def energy_balance(signals: IdealSignals, stored_change_j: float) -> EnergyBalance:
+    """Close ``E_mec_net = E_ele + E_damping + E_hysteresis + dE_stored`` over the run."""
+    e_mec = float(np.sum(signals.step_mechanical_J))
+    e_ele = float(np.sum(signals.step_electrical_J))
+    e_damp = float(np.sum(signals.step_damping_J))
+    e_hyst = float(np.sum(signals.step_hysteresis_J))
+    residual = e_mec - (e_ele + e_damp + e_hyst + stored_change_j)
+    losses = e_ele + e_damp + e_hyst
+    return EnergyBalance(
+        mechanical_net_J=e_mec,
+        electrical_J=e_ele,
+        damping_J=e_damp,
+        hysteresis_J=e_hyst,
+        stored_change_J=stored_change_j,
+        residual_J=residual,
+        relative_residual=_ratio(abs(residual), losses),
+    )

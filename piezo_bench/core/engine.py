@@ -1,0 +1,226 @@
+"""In-process engines: the models coupled tightly in one loop, for reference and speed.
+
+`simulate_utm` loads the stack with the UTM's force; `simulate_road` drives the quarter car
+with the stack in its strut over an ISO 8608 (or given) road. Both return a
+`SimulationResult` with the sampled signals, the measured signals of the DAQ emulation
+and the `EfficiencyReport`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .efficiency import (
+    EfficiencyReport,
+    IdealSignals,
+    MeasuredSignals,
+    energy_balance,
+    ideal_figures,
+    measured_figures,
+)
+from .errors import ParameterError, require_positive
+from .measurement import MeasurementChain
+from .params import DaqParams, LoadParams, QuarterCarParams, RoadParams, TransducerParams
+from .quarter_car import build_road_model
+from .road import ProfileRoad, RoadGenerator
+from .stepping import StepFrame, StepSimulator
+from .transducer import build_force_driven_model
+from .utm import Excitation, ProfileExcitation
+
+__all__ = ['SimulationResult', 'simulate_utm', 'simulate_road', 'PORT_SIGNALS', 'MEASURED_SIGNALS']
+
+FloatArray = NDArray[np.float64]
+
+#: Ideal port signals every result carries, SI units.
+PORT_SIGNALS: tuple[str, ...] = ('force', 'displacement', 'velocity', 'voltage', 'current')
+#: Measured signals (DAQ emulation), SI units.
+MEASURED_SIGNALS: tuple[str, ...] = tuple(f'measured_{name}' for name in PORT_SIGNALS)
+
+
+@dataclass
+class SimulationResult:
+    """Signals by name (SI), the efficiency report and how long the simulation took."""
+
+    scenario: str
+    sample_period_s: float
+    signals: dict[str, FloatArray]
+    report: EfficiencyReport
+    wall_time_s: float
+    parameters: dict[str, object] = field(default_factory=dict)
+
+    @property
+    def time_s(self) -> FloatArray:
+        return self.signals['time']
+
+    @property
+    def duration_s(self) -> float:
+        return self.report.duration_s
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.duration_s / self.wall_time_s if self.wall_time_s > 0.0 else math.inf
+
+
+def _sample_count(duration_s: float, sample_period_s: float) -> int:
+    require_positive('duration_s', duration_s)
+    n = int(round(duration_s / sample_period_s)) + 1
+    if n < 3:
+        msg = f'duration_s must span at least 2 samples, got {duration_s!r}'
+        raise ParameterError(msg)
+    return n
+
+
+def _finish(
+    scenario: str,
+    sim: StepSimulator,
+    frame: StepFrame,
+    stored_start: float,
+    daq: DaqParams | None,
+    period_s: float | None,
+    extra: dict[str, FloatArray],
+    started: float,
+    parameters: dict[str, object],
+) -> SimulationResult:
+    h = sim.sample_period_s
+    signals: dict[str, FloatArray] = {'time': np.arange(len(frame)) * h}
+    signals.update(extra)
+    for name in PORT_SIGNALS:
+        signals[name] = frame.output(name)
+    signals['hysteresis_voltage'] = frame.hysteresis_voltage
+    signals['terminal_charge'] = frame.terminal_charge
+    ideal = IdealSignals(
+        sample_period_s=h,
+        force=signals['force'],
+        velocity=signals['velocity'],
+        voltage=signals['voltage'],
+        current=signals['current'],
+        step_mechanical_J=frame.energy[:, 0],
+        step_electrical_J=frame.energy[:, 1],
+        step_damping_J=frame.energy[:, 2],
+        step_hysteresis_J=frame.dissipated,
+    )
+    measured = None
+    if daq is not None:
+        chain = MeasurementChain(daq)
+        m = chain.process(signals['force'], signals['displacement'], signals['voltage'], signals['current'])
+        for name in PORT_SIGNALS:
+            signals[f'measured_{name}'] = getattr(m, name)
+        measured = measured_figures(
+            MeasuredSignals(h, m.force, m.velocity, m.voltage, m.current), period_s
+        )
+        parameters['adc_clipped_samples'] = dict(chain.clipped_total)
+    report = EfficiencyReport(
+        duration_s=(len(frame) - 1) * h,
+        samples=len(frame),
+        period_s=period_s,
+        ideal=ideal_figures(ideal, period_s),
+        measured=measured,
+        energy_balance=energy_balance(ideal, sim.stored_energy() - stored_start),
+    )
+    return SimulationResult(
+        scenario=scenario,
+        sample_period_s=h,
+        signals=signals,
+        report=report,
+        wall_time_s=time.perf_counter() - started,
+        parameters=parameters,
+    )
+
+
+def simulate_utm(
+    excitation: Excitation,
+    duration_s: float,
+    transducer: TransducerParams | None = None,
+    load: LoadParams | None = None,
+    daq: DaqParams | None = None,
+    sample_rate_hz: float = 1000.0,
+    substeps: int = 1,
+) -> SimulationResult:
+    """The stack in the UTM: prescribed force, leads on the resistive load.
+
+    Parameters
+    ----------
+    excitation : StepExcitation, SineExcitation or ProfileExcitation
+        The force programme [N].
+    duration_s : float
+        Length of the run [s].
+    transducer, load, daq : optional
+        Table 5 stack, 51.43 kOhm load, dSpace chain by default.
+    sample_rate_hz : float
+        Bench sample rate [Hz].
+    substeps : int
+        Exact sub-steps per sample (for convergence studies).
+    """
+    started = time.perf_counter()
+    transducer = transducer or TransducerParams()
+    load = load or LoadParams()
+    require_positive('sample_rate_hz', sample_rate_hz)
+    h = 1.0 / sample_rate_hz
+    n = _sample_count(duration_s, h)
+    force = excitation.force(np.arange(n) * h)
+    sim = StepSimulator(build_force_driven_model(transducer, load.conductance_s), h, substeps)
+    period = getattr(excitation, 'period_s', None)
+    if isinstance(excitation, ProfileExcitation):
+        period = excitation.period_s
+    stored_start = sim.initial_stored_energy(force[:1])
+    frame = sim.advance(force[:, None])
+    return _finish(
+        'utm', sim, frame, stored_start, daq if daq is not None else DaqParams(sample_rate_hz=sample_rate_hz),
+        period, {}, started, {'excitation': excitation, 'load': load, 'transducer': transducer},
+    )
+
+
+def simulate_road(
+    road: RoadParams | ProfileRoad | None = None,
+    duration_s: float = 60.0,
+    car: QuarterCarParams | None = None,
+    transducer: TransducerParams | None = None,
+    load: LoadParams | None = None,
+    daq: DaqParams | None = None,
+    substeps: int = 1,
+) -> SimulationResult:
+    """Quarter car with the stack in the strut over a road, all coupled in one exact step.
+
+    Parameters
+    ----------
+    road : RoadParams or ProfileRoad
+        ISO 8608 road (class C at 50 km/h, seed 1, 1 kHz by default) or a given profile.
+    duration_s : float
+        Length of the run [s].
+    car, transducer, load, daq : optional
+        Table 7 car, Table 5 stack, 51.43 kOhm load, dSpace chain by default.
+    substeps : int
+        Exact sub-steps per sample (for convergence studies).
+    """
+    started = time.perf_counter()
+    road = road if road is not None else RoadParams()
+    car = car or QuarterCarParams()
+    transducer = transducer or TransducerParams()
+    load = load or LoadParams()
+    if isinstance(road, RoadParams):
+        source: RoadGenerator | ProfileRoad = RoadGenerator(road)
+        sample_rate = road.sample_rate_hz
+    else:
+        source = road
+        sample_rate = 1.0 / road.sample_period_s
+    h = 1.0 / sample_rate
+    n = _sample_count(duration_s, h)
+    road_frame = source.generate(n)
+    sim = StepSimulator(build_road_model(car, transducer, load.conductance_s), h, substeps)
+    stored_start = sim.initial_stored_energy(road_frame.height[:1])
+    frame = sim.advance(road_frame.height[:, None])
+    extra = {
+        'road_height': road_frame.height,
+        'road_rate': road_frame.rate,
+        'unsprung_displacement': frame.state('unsprung_displacement'),
+        'sprung_displacement': frame.state('sprung_displacement'),
+    }
+    return _finish(
+        'road', sim, frame, stored_start, daq if daq is not None else DaqParams(sample_rate_hz=sample_rate),
+        None, extra, started, {'road': road, 'car': car, 'load': load, 'transducer': transducer},
+    )

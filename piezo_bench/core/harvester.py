@@ -1,0 +1,63 @@
+"""The resistive harvesting load (MODEL.md section 2).
+
+``i_p = v_p / R_load``; harvested power ``v_p^2 / R_load``. The load is described to the
+transducer by its port law ``i_p = G v_p`` so that the stack can close its electrical port
+with it inside every step; the load itself then computes its current and energy from the
+voltage it sees.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .params import LoadParams
+
+__all__ = ['ResistiveLoad', 'HarvestFrame']
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class HarvestFrame:
+    """Current [A], power [W] and cumulative harvested energy [J] at each voltage sample."""
+
+    current: FloatArray
+    power: FloatArray
+    energy: FloatArray
+
+
+class ResistiveLoad:
+    """A resistor on the leads; integrates the harvested energy with the trapezoidal rule."""
+
+    def __init__(self, params: LoadParams, sample_period_s: float) -> None:
+        self.params = params
+        self.sample_period_s = sample_period_s
+        self._energy_j = 0.0
+        self._last_power: float | None = None
+
+    @property
+    def conductance_s(self) -> float:
+        """The port law the transducer closes its electrical port with: ``i_p = G v_p``."""
+        return self.params.conductance_s
+
+    @property
+    def energy_j(self) -> float:
+        return self._energy_j
+
+    def consume(self, voltage: FloatArray) -> HarvestFrame:
+        """Current drawn and power dissipated for each terminal-voltage sample."""
+        v = np.asarray(voltage, dtype=np.float64)
+        current = self.conductance_s * v
+        power = current * v
+        if power.size:
+            previous = power[0] if self._last_power is None else self._last_power
+            steps = 0.5 * (np.concatenate([[previous], power[:-1]]) + power) * self.sample_period_s
+            energy = self._energy_j + np.cumsum(steps)
+            self._energy_j = float(energy[-1])
+            self._last_power = float(power[-1])
+        else:
+            energy = np.zeros(0)
+        return HarvestFrame(current=current, power=power, energy=energy)

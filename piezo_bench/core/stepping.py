@@ -1,0 +1,211 @@
+"""Streaming time stepping of a linear plant closed by the PE stack's hysteretic port.
+
+A `CoupledModel` describes a plant (the stack alone under a force, or the quarter car with
+the stack in its strut) as an `FohSystem` whose last input is the hysteresis voltage
+``v_h``; `StepSimulator` advances it frame by frame with carried state, so that frames of
+any length give the same samples as one long call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._kernels import run_steps
+from .errors import ParameterError
+from .linear import FohSystem, discretise_foh
+from .params import HysteresisParams, TransducerParams
+
+__all__ = ['ENERGY_FLOWS', 'CoupledModel', 'StepFrame', 'StepSimulator']
+
+FloatArray = NDArray[np.float64]
+
+#: The power flows integrated exactly over every step, in this order.
+ENERGY_FLOWS: tuple[str, ...] = ('mechanical_net', 'electrical', 'damping')
+
+
+@dataclass(frozen=True)
+class CoupledModel:
+    """A linear plant with FOH inputs ``[known..., v_h]`` and the stack's hysteretic port.
+
+    ``output_rows[name]`` gives an output at a sample instant as a row over the augmented
+    state ``[s, u, du]`` (outputs never depend on the slopes ``du``). ``energy_weights`` are
+    the matrices ``M`` of the flows in `ENERGY_FLOWS` (``P = z^T M z``), ``charge_row`` the row
+    of the terminal current ``i_p``. ``initial_state_map`` maps the first known input sample
+    to the plant's equilibrium state.
+    """
+
+    system: FohSystem
+    state_names: tuple[str, ...]
+    known_names: tuple[str, ...]
+    output_rows: dict[str, FloatArray]
+    energy_weights: tuple[FloatArray, ...]
+    charge_row: FloatArray
+    initial_state_map: FloatArray
+    transducer: TransducerParams
+    conductance_s: float
+
+    @property
+    def hysteresis(self) -> HysteresisParams:
+        return self.transducer.hysteresis
+
+    def state_index(self, name: str) -> int:
+        return self.state_names.index(name)
+
+
+@dataclass
+class StepFrame:
+    """Consecutive samples produced by `StepSimulator.advance`.
+
+    ``energy[:, m]`` is the exact integral of flow ``ENERGY_FLOWS[m]`` over the interval that
+    ends at each sample [J] (0 for the very first sample of a run); ``dissipated`` is the
+    hysteresis dissipation over that interval [J].
+    """
+
+    start_index: int
+    states: FloatArray
+    known: FloatArray
+    hysteresis_voltage: FloatArray
+    terminal_charge: FloatArray
+    energy: FloatArray
+    dissipated: FloatArray
+    model: CoupledModel = field(repr=False)
+
+    def __len__(self) -> int:
+        return int(self.states.shape[0])
+
+    def output(self, name: str) -> FloatArray:
+        """The output ``name`` (see `CoupledModel.output_rows`) at every sample."""
+        row = self.model.output_rows[name]
+        ns = self.states.shape[1]
+        nk = self.known.shape[1]
+        value = self.states @ row[:ns] + self.known @ row[ns : ns + nk]
+        return np.asarray(value + self.hysteresis_voltage * row[ns + nk], dtype=np.float64)
+
+    def state(self, name: str) -> FloatArray:
+        return np.asarray(self.states[:, self.model.state_index(name)])
+
+
+class StepSimulator:
+    """Advance a `CoupledModel` at a fixed sample period, frame after frame.
+
+    Parameters
+    ----------
+    model : CoupledModel
+        The plant.
+    sample_period_s : float
+        Period of the input and output samples [s].
+    substeps : int
+        Exact sub-steps per sample interval (the known inputs are interpolated linearly,
+        ``v_h`` is solved at every sub-step).
+    """
+
+    def __init__(self, model: CoupledModel, sample_period_s: float, substeps: int = 1) -> None:
+        if not isinstance(substeps, int) or substeps < 1:
+            msg = f'substeps must be a positive integer, got {substeps!r}'
+            raise ParameterError(msg)
+        if not np.isfinite(sample_period_s) or sample_period_s <= 0.0:
+            msg = f'sample_period_s must be > 0, got {sample_period_s!r}'
+            raise ParameterError(msg)
+        self.model = model
+        self.sample_period_s = float(sample_period_s)
+        self.substeps = substeps
+        disc = discretise_foh(model.system, self.sample_period_s / substeps, list(model.energy_weights))
+        self._transition = np.ascontiguousarray(disc.transition[: model.system.n_states])
+        self._charge_row = np.ascontiguousarray(model.charge_row @ disc.integral)
+        self._forms = disc.quadratic_forms
+        hyst = model.hysteresis
+        self._thresholds = np.array(hyst.thresholds_v, dtype=np.float64)
+        self._slopes = np.array(hyst.slopes_f, dtype=np.float64)
+        self._state = np.zeros(model.system.n_states)
+        self._hyst_state = np.zeros(2)
+        self._play_state = np.zeros(hyst.n_operators)
+        self._last_known: FloatArray | None = None
+        self._next_index = 0
+
+    @property
+    def samples_done(self) -> int:
+        return self._next_index
+
+    def stored_energy(self) -> float:
+        """Energy stored in the stack now [J]: kinetic, elastic, capacitor and hysteresis."""
+        return self._stored_energy(self._state, self._play_state)
+
+    def initial_stored_energy(self, first_known: FloatArray) -> float:
+        """Stored energy of the equilibrium a run starting with inputs ``first_known`` begins in."""
+        state = self.model.initial_state_map @ np.asarray(first_known, dtype=np.float64).reshape(-1)
+        return self._stored_energy(state, np.zeros_like(self._play_state))
+
+    def _stored_energy(self, state: FloatArray, play_state: FloatArray) -> float:
+        p = self.model.transducer
+        x = state[self.model.state_index('stack_compression')]
+        xd = state[self.model.state_index('stack_velocity')]
+        vt = state[self.model.state_index('internal_voltage')]
+        return float(
+            0.5 * p.mass_kg * xd**2
+            + 0.5 * p.stiffness_n_per_m * x**2
+            + 0.5 * p.capacitance_f * vt**2
+            + 0.5 * np.sum(self._slopes * play_state**2)
+        )
+
+    def advance(self, known: FloatArray) -> StepFrame:
+        """Consume the known-input samples ``known`` (shape ``(n, n_known)``), return ``n`` samples."""
+        known = np.ascontiguousarray(np.atleast_2d(np.asarray(known, dtype=np.float64)))
+        nk = len(self.model.known_names)
+        if known.shape[1] != nk:
+            msg = f'expected {nk} known input column(s) {self.model.known_names}, got {known.shape[1]}'
+            raise ParameterError(msg)
+        if not np.all(np.isfinite(known)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(known), axis=1))[0]) + self._next_index
+            msg = f'non-finite input {self.model.known_names} at sample {bad}'
+            raise ParameterError(msg)
+        n = known.shape[0]
+        ns = self.model.system.n_states
+        nf = len(ENERGY_FLOWS)
+        states = np.empty((n, ns))
+        hyst = np.empty((n, 2))
+        energy = np.zeros((n, nf))
+        dissipated = np.zeros(n)
+        start = self._next_index
+        first = 0
+        if self._last_known is None and n > 0:
+            self._state[:] = self.model.initial_state_map @ known[0]
+            states[0] = self._state
+            hyst[0] = self._hyst_state
+            self._last_known = known[0].copy()
+            first = 1
+        if n > first:
+            assert self._last_known is not None
+            ext = np.vstack([self._last_known[None, :], known[first:]])
+            run_steps(
+                self._transition,
+                self._charge_row,
+                self._forms,
+                ext,
+                self._state,
+                self._hyst_state,
+                self._play_state,
+                self._thresholds,
+                self._slopes,
+                self.substeps,
+                self.sample_period_s,
+                self._play_state.size > 0,
+                states[first:],
+                hyst[first:],
+                energy[first:],
+                dissipated[first:],
+            )
+            self._last_known = known[-1].copy()
+        self._next_index += n
+        return StepFrame(
+            start_index=start,
+            states=states,
+            known=known,
+            hysteresis_voltage=hyst[:, 0].copy(),
+            terminal_charge=hyst[:, 1].copy(),
+            energy=energy,
+            dissipated=dissipated,
+            model=self.model,
+        )
