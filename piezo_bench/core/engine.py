@@ -206,7 +206,7 @@ def simulate_road(
         source: RoadGenerator | ProfileRoad = RoadGenerator(road)
         sample_rate = road.sample_rate_hz
     else:
-        source = road
+        source = road.rewound()
         sample_rate = 1.0 / road.sample_period_s
     h = 1.0 / sample_rate
     n = _sample_count(duration_s, h)

@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 import scipy.optimize
 import scipy.signal
 from numpy.typing import NDArray
@@ -68,50 +69,110 @@ class _Section:
     sigma: float
 
 
-def _sections(params: RoadParams) -> list[_Section]:
-    """First-order sections whose summed spectrum is ``G_d(f / v) / v`` in time."""
+def _time_psd(params: RoadParams, f_hz: FloatArray) -> FloatArray:
+    """One-sided time-domain PSD of the profile at speed ``v``: ``G_d(f / v) / v`` [m^2/Hz]."""
     v = params.speed_m_per_s
-    g_r = params.roughness_s0_m3 * REFERENCE_SPATIAL_FREQUENCY**2
-    omega_c = 2.0 * np.pi * params.cutoff_cycles_per_m * v
-    if params.waviness == 2.0:
-        return [_Section(omega_c, float(np.sqrt(2.0 * np.pi**2 * g_r * v)))]
-    # one-sided time PSD of a section: 2 sigma^2 / (omega^2 + omega_i^2)
-    f_lo = params.cutoff_cycles_per_m * v
-    f_hi = params.sample_rate_hz / 2.0
-    corners = 2.0 * np.pi * np.geomspace(f_lo, f_hi, max(8, int(6 * np.log10(f_hi / f_lo))))
-    f = np.geomspace(f_lo, f_hi, 400)
-    target = (
-        params.roughness_s0_m3
-        * (f / v / REFERENCE_SPATIAL_FREQUENCY) ** (-params.waviness)
-        / v
-    )
-    basis = 2.0 / ((2.0 * np.pi * f[:, None]) ** 2 + corners[None, :] ** 2)
-    weights, _ = scipy.optimize.nnls(basis / target[:, None], np.ones_like(f))
+    return iso8608_psd(params, f_hz / v) / v
+
+
+def _fit_sections(
+    params: RoadParams, target: FloatArray, f_hz: FloatArray, f_lo: float, f_hi: float
+) -> list[_Section]:
+    """Non-negative sum of first-order spectra ``2 sigma_i^2 / (omega^2 + omega_i^2)`` fitted to
+    ``target`` in relative least squares, corners log-spaced over ``[f_lo, f_hi]``."""
+    count = max(8, int(6 * np.log10(f_hi / f_lo)))
+    corners = 2.0 * np.pi * np.geomspace(f_lo, f_hi, count)
+    basis = 2.0 / ((2.0 * np.pi * f_hz[:, None]) ** 2 + corners[None, :] ** 2) / target[:, None]
+    scale = np.linalg.norm(basis, axis=0)  # unit columns: NNLS is badly conditioned otherwise
+    scaled, _ = scipy.optimize.nnls(basis / scale, np.ones_like(f_hz), maxiter=50 * count)
+    weights = scaled / scale
     return [_Section(float(c), float(np.sqrt(s2))) for c, s2 in zip(corners, weights) if s2 > 0.0]
+
+
+@dataclass(frozen=True)
+class _ExactSection:
+    """Exact discretisation of one section: ``y' = -omega_i y + sigma w``, optionally followed by
+    the leaky integrator ``x' = -omega0 x + y``; the profile is the sum of ``x`` (or ``y``)."""
+
+    decay: float  # exp(-omega_i h)
+    integrator_decay: float  # exp(-omega0 h), used when integrated
+    coupling: float  # x(h) from y(0)
+    noise_cholesky: FloatArray  # (2, 2) lower factor of the step noise covariance
+    stationary_cholesky: FloatArray  # (2, 2) lower factor of the stationary covariance
+
+
+def _discretise_section(section: _Section, omega_c: float, h: float, integrated: bool) -> _ExactSection:
+    if not integrated:
+        var = section.sigma**2 * -np.expm1(-2.0 * section.corner_rad_s * h) / (2.0 * section.corner_rad_s)
+        stationary = section.sigma**2 / (2.0 * section.corner_rad_s)
+        return _ExactSection(
+            decay=float(np.exp(-section.corner_rad_s * h)),
+            integrator_decay=0.0,
+            coupling=0.0,
+            noise_cholesky=np.array([[np.sqrt(var), 0.0], [0.0, 0.0]]),
+            stationary_cholesky=np.array([[np.sqrt(stationary), 0.0], [0.0, 0.0]]),
+        )
+    a = np.array([[-section.corner_rad_s, 0.0], [1.0, -omega_c]])
+    g = np.array([[section.sigma], [0.0]])
+    phi = scipy.linalg.expm(a * h)
+    # Van Loan: expm([[-A, G G^T], [0, A^T]] h) -> Q = F22^T F12
+    block = np.zeros((4, 4))
+    block[:2, :2] = -a
+    block[:2, 2:] = g @ g.T
+    block[2:, 2:] = a.T
+    expo = scipy.linalg.expm(block * h)
+    q = expo[2:, 2:].T @ expo[:2, 2:]
+    q = 0.5 * (q + q.T)
+    p = scipy.linalg.solve_discrete_lyapunov(phi, q)
+    return _ExactSection(
+        decay=float(phi[0, 0]),
+        integrator_decay=float(phi[1, 1]),
+        coupling=float(phi[1, 0]),
+        noise_cholesky=np.linalg.cholesky(q),
+        stationary_cholesky=np.linalg.cholesky(0.5 * (p + p.T)),
+    )
 
 
 class RoadGenerator:
     """Seeded ISO 8608 profile, generated frame by frame with carried state.
 
     Frames of any length concatenate to exactly the samples of one long call with the same
-    seed. The profile starts from its stationary distribution.
+    seed; the profile starts from its stationary distribution. With ``w = 2`` it is the
+    paper's filter (eq. 22). For ``w < 2`` it is a sum of first-order sections fitted to
+    ``G_d``; for ``w > 2`` such a sum makes the road *rate* (spectrum ``n^-(w-2)``), which the
+    same leaky integrator ``1 / (s + omega0)`` turns into the height. Every section is
+    discretised exactly (no aliasing of the rough rate into the band).
     """
 
     def __init__(self, params: RoadParams) -> None:
         self.params = params
-        self.sample_period_s = 1.0 / params.sample_rate_hz
+        self.sample_period_s = h = 1.0 / params.sample_rate_hz
         self._rng = np.random.Generator(np.random.PCG64(params.seed))
-        sections = _sections(params)
-        h = self.sample_period_s
-        self._decay = np.array([np.exp(-s.corner_rad_s * h) for s in sections])
-        # exact AR(1) step noise: sigma^2 (1 - exp(-2 omega h)) / (2 omega)
-        self._step_std = np.array(
-            [s.sigma * np.sqrt(-np.expm1(-2.0 * s.corner_rad_s * h) / (2.0 * s.corner_rad_s)) for s in sections]
+        v = params.speed_m_per_s
+        omega_c = 2.0 * np.pi * params.cutoff_cycles_per_m * v
+        g_r = params.roughness_s0_m3 * REFERENCE_SPATIAL_FREQUENCY**2
+        f_lo, f_hi = params.cutoff_cycles_per_m * v, params.sample_rate_hz / 2.0
+        f = np.geomspace(f_lo, f_hi, 400)
+        integrated = params.waviness > 2.0
+        if params.waviness == 2.0:
+            # eq. 22: x0' = -omega0 x0 + sigma w,  sigma^2 = 2 pi^2 G_r v
+            sections = [_Section(omega_c, float(np.sqrt(2.0 * np.pi**2 * g_r * v)))]
+        elif integrated:
+            rate_target = _time_psd(params, f) * ((2.0 * np.pi * f) ** 2 + omega_c**2)
+            sections = _fit_sections(params, rate_target, f, f_lo, f_hi)
+        else:
+            sections = _fit_sections(params, _time_psd(params, f), f, f_lo, f_hi)
+        self._integrated = integrated
+        self._sections = [_discretise_section(sec, omega_c, h, integrated) for sec in sections]
+        # state per section: [y, x]
+        self._state = np.array(
+            [sec.stationary_cholesky @ self._rng.standard_normal(2) for sec in self._sections]
         )
-        stationary_std = np.array([s.sigma / np.sqrt(2.0 * s.corner_rad_s) for s in sections])
-        self._section_state = stationary_std * self._rng.standard_normal(len(sections))
-        self._previous_height = float(np.sum(self._section_state))
+        self._previous_height = self._current_height()
         self._emitted = 0
+
+    def _current_height(self) -> float:
+        return float(np.sum(self._state[:, 1] if self._integrated else self._state[:, 0]))
 
     @property
     def samples_done(self) -> int:
@@ -122,24 +183,33 @@ class RoadGenerator:
         if n_samples < 0:
             msg = f'n_samples must be >= 0, got {n_samples}'
             raise ParameterError(msg)
-        n_sec = self._decay.size
-        noise = self._rng.standard_normal((n_samples, n_sec))
-        height = np.zeros(n_samples)
         start = self._emitted
-        # the first sample of the run is the initial stationary state itself
+        noise = self._rng.standard_normal((n_samples, len(self._sections), 2))
+        height = np.zeros(n_samples)
+        # the first sample of the run is the initial state itself
         offset = 1 if start == 0 and n_samples > 0 else 0
         if offset:
-            height[0] = self._previous_height
-        for j in range(n_sec):
-            x, _ = scipy.signal.lfilter(
-                [self._step_std[j]],
-                [1.0, -self._decay[j]],
-                noise[offset:, j],
-                zi=[self._decay[j] * self._section_state[j]],
-            )
-            if x.size:
-                self._section_state[j] = x[-1]
-                height[offset:] += x
+            height[0] = self._current_height()
+        steps = n_samples - offset
+        if steps > 0:
+            for j, sec in enumerate(self._sections):
+                e = noise[offset:, j, :]
+                drive_y = sec.noise_cholesky[0, 0] * e[:, 0]
+                y_prev = self._state[j, 0]
+                # y_{k+1} = a y_k + n_y,k
+                y, _ = scipy.signal.lfilter([1.0], [1.0, -sec.decay], drive_y, zi=[sec.decay * y_prev])
+                if self._integrated:
+                    y_start = np.concatenate([[y_prev], y[:-1]])  # y_k for each step k
+                    drive_x = sec.coupling * y_start + sec.noise_cholesky[1] @ e.T
+                    x, _ = scipy.signal.lfilter(
+                        [1.0], [1.0, -sec.integrator_decay], drive_x,
+                        zi=[sec.integrator_decay * self._state[j, 1]],
+                    )
+                    height[offset:] += x
+                    self._state[j, 1] = x[-1]
+                else:
+                    height[offset:] += y
+                self._state[j, 0] = y[-1]
         rate = np.empty(n_samples)
         if n_samples:
             rate[0] = 0.0 if start == 0 else (height[0] - self._previous_height) / self.sample_period_s
@@ -174,6 +244,10 @@ class ProfileRoad:
     @property
     def duration_s(self) -> float:
         return float(self._time[-1])
+
+    def rewound(self) -> ProfileRoad:
+        """A fresh cursor over the same profile, at its first sample."""
+        return ProfileRoad(self._time, self._height, 1.0 / self.sample_period_s)
 
     @property
     def samples_available(self) -> int:

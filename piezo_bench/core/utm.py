@@ -34,7 +34,11 @@ def _check_force(name: str, value: float) -> None:
 
 @dataclass(frozen=True)
 class StepExcitation:
-    """Periodic step: ``force_n`` for ``hold_s``, then 0 N for ``release_s``."""
+    """Periodic step: ``force_n`` for ``hold_s``, then 0 N for ``release_s``.
+
+    The run starts unloaded: the force rises in the first sample interval of each cycle
+    and falls ``hold_s`` later, so a cycle ``[c T, (c + 1) T]`` holds one load and one unload.
+    """
 
     force_n: float = 1000.0
     hold_s: float = 5.0
@@ -51,7 +55,8 @@ class StepExcitation:
 
     def force(self, time_s: FloatArray) -> FloatArray:
         phase = np.mod(np.asarray(time_s, dtype=np.float64), self.period_s)
-        return np.where(phase < self.hold_s - 1e-12, self.force_n, 0.0)
+        on = (phase > 1e-9) & (phase <= self.hold_s + 1e-9)
+        return np.where(on, self.force_n, 0.0)
 
 
 @dataclass(frozen=True)

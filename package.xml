@@ -1,0 +1,30 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>piezo_bench</name>
+  <version>0.1.0</version>
+  <description>
+    Virtual test bench for piezoelectric energy harvesting in vehicle suspensions: ISO 8608 road,
+    quarter car, PE two-port transducer (LPEM with Prandtl-Ishlinskii hysteresis), resistive
+    harvester, UTM excitation, dSpace-style measurement chain and efficiency monitor as ROS 2 nodes.
+  </description>
+  <maintainer email="piezo-bench@example.org">piezo_bench developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,105 @@
+"""`piezo-bench`: run the bench and work with its recordings."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from ..core import ParameterError
+from .csvio import InputFileError
+from .scenario import RunConfig, json_safe, run_inprocess
+from .tables import format_report
+
+__all__ = ['main', 'build_parser']
+
+ENGINES = ('inprocess',)
+
+
+def _add_common_run_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--duration-s', type=float, default=None, help='simulated time [s]')
+    parser.add_argument('--seed', type=int, default=1, help='random seed (road noise, DAQ noise)')
+    parser.add_argument('--load-kohm', type=float, default=51.43, help='load resistance [kOhm]')
+    parser.add_argument('--frame-size', type=int, default=100, help='samples per frame')
+    parser.add_argument('--report-json', type=Path, default=None, help='write the report as JSON here')
+    parser.add_argument('--engine', choices=ENGINES, default=ENGINES[0], help='how to run the models')
+    parser.add_argument('--substeps', type=int, default=1, help='exact sub-steps per sample')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='piezo-bench',
+        description='Virtual test bench for piezoelectric energy harvesting in suspensions.',
+    )
+    sub = parser.add_subparsers(dest='command', required=True)
+    run = sub.add_parser('run', help='run an experiment and print its efficiency report')
+    kinds = run.add_subparsers(dest='scenario', required=True)
+    road = kinds.add_parser('road', help='quarter car on an ISO 8608 road')
+    road.add_argument('--road-class', default='C', help='ISO 8608 class A-H')
+    road.add_argument('--speed-kmh', type=float, default=50.0, help='vehicle speed [km/h]')
+    road.add_argument('--road-profile', default=None, help='CSV with time_s, road_height_m instead of noise')
+    _add_common_run_options(road)
+    utm = kinds.add_parser('utm', help='the stack in the universal test machine')
+    utm.add_argument('--waveform', choices=('step', 'sine', 'profile'), default='sine')
+    utm.add_argument('--force-kn', type=float, default=1.0, help='step force or sine peak force [kN]')
+    utm.add_argument('--frequency-hz', type=float, default=2.0, help='sine frequency [Hz]')
+    utm.add_argument('--cycles', type=int, default=10, help='cycles to run (step: 10 s each)')
+    utm.add_argument('--profile', default=None, help='CSV with time_s, force_N for --waveform profile')
+    _add_common_run_options(utm)
+    return parser
+
+
+def _config_from_args(args: argparse.Namespace) -> RunConfig:
+    common = {
+        'scenario': args.scenario,
+        'duration_s': args.duration_s,
+        'seed': args.seed,
+        'load_kohm': args.load_kohm,
+        'frame_size': args.frame_size,
+        'substeps': args.substeps,
+    }
+    if args.scenario == 'road':
+        return RunConfig(
+            **common, road_class=args.road_class, speed_kmh=args.speed_kmh, road_profile=args.road_profile
+        )
+    return RunConfig(
+        **common,
+        waveform=args.waveform,
+        force_kn=args.force_kn,
+        frequency_hz=args.frequency_hz,
+        cycles=args.cycles,
+        profile=args.profile,
+    )
+
+
+def _command_run(args: argparse.Namespace) -> int:
+    config = _config_from_args(args)
+    _, report = run_inprocess(config)
+    print(format_report(report))
+    if args.report_json is not None:
+        args.report_json.parent.mkdir(parents=True, exist_ok=True)
+        args.report_json.write_text(json.dumps(json_safe(report), indent=2) + '\n', encoding='utf-8')
+        print(f'report written to {args.report_json}')
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == 'run':
+            return _command_run(args)
+    except (ParameterError, InputFileError) as exc:
+        print(f'piezo-bench: error: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print('piezo-bench: interrupted', file=sys.stderr)
+        return 130
+    parser.error(f'unknown command {args.command!r}')
+    return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

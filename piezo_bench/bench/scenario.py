@@ -1,0 +1,176 @@
+"""A bench run's configuration, shared by the in-process engine and the node bench."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core import (
+    DaqParams,
+    LoadParams,
+    ParameterError,
+    ProfileExcitation,
+    ProfileRoad,
+    RoadParams,
+    SimulationResult,
+    SineExcitation,
+    StepExcitation,
+    simulate_road,
+    simulate_utm,
+)
+from ..core.utm import Excitation
+from .csvio import read_columns
+
+__all__ = ['RunConfig', 'run_inprocess', 'report_dict']
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that defines a run. Units as on the command line (km/h, kN, kOhm)."""
+
+    scenario: str = 'road'
+    duration_s: float | None = None
+    seed: int = 1
+    load_kohm: float = 51.43
+    sample_rate_hz: float = 1000.0
+    frame_size: int = 100
+    # road
+    road_class: str = 'C'
+    speed_kmh: float = 50.0
+    road_profile: str | None = None
+    # utm
+    waveform: str = 'sine'
+    force_kn: float = 1.0
+    frequency_hz: float = 2.0
+    cycles: int = 10
+    profile: str | None = None
+    # runtime
+    real_time: bool = False
+    substeps: int = 1
+
+    def __post_init__(self) -> None:
+        if self.scenario not in ('road', 'utm'):
+            msg = f'scenario must be road or utm, got {self.scenario!r}'
+            raise ParameterError(msg)
+        if self.waveform not in ('step', 'sine', 'profile'):
+            msg = f'waveform must be step, sine or profile, got {self.waveform!r}'
+            raise ParameterError(msg)
+        if not isinstance(self.frame_size, int) or not 1 <= self.frame_size <= 10000:
+            msg = f'frame_size must be an integer in [1, 10000], got {self.frame_size!r}'
+            raise ParameterError(msg)
+        if not isinstance(self.cycles, int) or self.cycles < 1:
+            msg = f'cycles must be a positive integer, got {self.cycles!r}'
+            raise ParameterError(msg)
+        if self.duration_s is not None and not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            msg = f'duration_s must be > 0, got {self.duration_s!r}'
+            raise ParameterError(msg)
+        if not (math.isfinite(self.load_kohm) and self.load_kohm > 0.0):
+            msg = f'load_kohm must be > 0, got {self.load_kohm!r}'
+            raise ParameterError(msg)
+        if self.scenario == 'utm' and self.waveform == 'profile' and not self.profile:
+            msg = 'waveform profile needs --profile FILE.csv'
+            raise ParameterError(msg)
+
+    @property
+    def load(self) -> LoadParams:
+        return LoadParams(resistance_ohm=self.load_kohm * 1e3)
+
+    @property
+    def road_params(self) -> RoadParams:
+        return RoadParams(
+            road_class=self.road_class,
+            speed_m_per_s=self.speed_kmh / 3.6,
+            seed=self.seed,
+            sample_rate_hz=self.sample_rate_hz,
+        )
+
+    def road_source(self) -> RoadParams | ProfileRoad:
+        if self.road_profile is None:
+            return self.road_params
+        cols = read_columns(self.road_profile, ('time_s', 'road_height_m'))
+        return ProfileRoad(cols['time_s'], cols['road_height_m'], self.sample_rate_hz)
+
+    def excitation(self) -> Excitation:
+        if self.waveform == 'step':
+            return StepExcitation(force_n=self.force_kn * 1e3)
+        if self.waveform == 'sine':
+            return SineExcitation(max_force_n=self.force_kn * 1e3, frequency_hz=self.frequency_hz)
+        assert self.profile is not None
+        cols = read_columns(self.profile, ('time_s', 'force_N'))
+        return ProfileExcitation(tuple(cols['time_s']), tuple(cols['force_N']))
+
+    def resolved_duration_s(self) -> float:
+        """The run's length: given, or from the excitation / profile."""
+        if self.duration_s is not None:
+            return float(self.duration_s)
+        if self.scenario == 'road':
+            if self.road_profile is not None:
+                source = self.road_source()
+                assert isinstance(source, ProfileRoad)
+                return (source.samples_available - 1) / self.sample_rate_hz
+            return 60.0
+        excitation = self.excitation()
+        if isinstance(excitation, ProfileExcitation):
+            return excitation.duration_s
+        return self.cycles * excitation.period_s
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out['duration_s'] = self.resolved_duration_s()
+        return out
+
+
+def run_inprocess(config: RunConfig) -> tuple[SimulationResult, dict[str, Any]]:
+    """Run the tightly coupled in-process engine; return the result and its report dict."""
+    started = time.perf_counter()
+    duration = config.resolved_duration_s()
+    daq = DaqParams(sample_rate_hz=config.sample_rate_hz)
+    if config.scenario == 'road':
+        result = simulate_road(config.road_source(), duration, load=config.load, daq=daq, substeps=config.substeps)
+    else:
+        result = simulate_utm(
+            config.excitation(),
+            duration,
+            load=config.load,
+            daq=daq,
+            sample_rate_hz=config.sample_rate_hz,
+            substeps=config.substeps,
+        )
+    wall = time.perf_counter() - started
+    return result, report_dict(config, 'inprocess', result.report.to_dict(), wall)
+
+
+def report_dict(config: RunConfig, engine: str, report: dict[str, Any], wall_time_s: float) -> dict[str, Any]:
+    """The JSON report of a run (keys fixed by the bench's contract)."""
+    duration = float(report['duration_s'])
+    return {
+        'scenario': config.scenario,
+        'engine': engine,
+        'seed': config.seed,
+        'duration_s': duration,
+        'samples': int(report['samples']),
+        'wall_time_s': wall_time_s,
+        'real_time_factor': duration / wall_time_s if wall_time_s > 0 else float('inf'),
+        'ideal': report['ideal'],
+        'measured': report['measured'],
+        'energy_balance': report['energy_balance'],
+        'config': config.to_dict(),
+    }
+
+
+def json_safe(value: Any) -> Any:
+    """Replace non-finite floats by ``None`` so the JSON is standard."""
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, Path):
+        return str(value)
+    return value

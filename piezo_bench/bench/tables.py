@@ -1,0 +1,81 @@
+"""Paper-style tables of a run's efficiency report (Tables 1-4 for UTM runs, 8 for roads)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+__all__ = ['format_road_table', 'format_utm_table', 'format_energy_balance', 'format_report']
+
+
+def _fmt(value: Any, scale: float, digits: int) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return '-'
+    return f'{value * scale:.{digits}f}'
+
+
+def format_road_table(report: Mapping[str, Any], road_label: str) -> str:
+    """Table 8 columns: road class, mean P_ele [mW], mean P_mec [mW], eta_NP [%]."""
+    lines = [
+        'Table 8 style: quarter car with the PE stack',
+        f'{"signals":<10} {"road":<6} {"P_ele (mW)":>11} {"P_mec,in (mW)":>14} '
+        f'{"P_mec,net (mW)":>15} {"eta_NP (%)":>11}',
+    ]
+    for kind in ('ideal', 'measured'):
+        fig = report.get(kind)
+        if not fig:
+            continue
+        lines.append(
+            f'{kind:<10} {road_label:<6} {_fmt(fig["P_ele_W"], 1e3, 4):>11} '
+            f'{_fmt(fig["P_mec_in_W"], 1e3, 3):>14} {_fmt(fig["P_mec_net_W"], 1e3, 3):>15} '
+            f'{_fmt(fig["eta_NP"], 1e2, 3):>11}'
+        )
+    return '\n'.join(lines)
+
+
+def format_utm_table(report: Mapping[str, Any], force_kn: float, load_kohm: float) -> str:
+    """Tables 1-4 columns: energies per cycle [mJ], peak powers [mW], eta_P [%]."""
+    lines = [
+        'Tables 1-4 style: PE stack in the UTM (energies per cycle, peaks within a cycle)',
+        f'{"signals":<10} {"F (kN)":>7} {"R (kOhm)":>9} {"E_ele (mJ)":>11} {"P_ele^ (mW)":>12} '
+        f'{"E_mec,in (mJ)":>14} {"P_mec^ (mW)":>12} {"eta_P (%)":>10} {"cycles":>7}',
+    ]
+    for kind in ('ideal', 'measured'):
+        fig = report.get(kind)
+        if not fig:
+            continue
+        lines.append(
+            f'{kind:<10} {force_kn:>7.2f} {load_kohm:>9.2f} {_fmt(fig.get("E_ele_J"), 1e3, 4):>11} '
+            f'{_fmt(fig.get("P_ele_peak_W"), 1e3, 4):>12} {_fmt(fig.get("E_mec_in_J"), 1e3, 3):>14} '
+            f'{_fmt(fig.get("P_mec_peak_W"), 1e3, 3):>12} {_fmt(fig.get("eta_P"), 1e2, 3):>10} '
+            f'{fig.get("cycles", "-")!s:>7}'
+        )
+    return '\n'.join(lines)
+
+
+def format_energy_balance(balance: Mapping[str, float]) -> str:
+    """The stack's energy balance over the run, in mJ."""
+    return (
+        'Energy balance (mJ): '
+        f'E_mec,net {balance["mechanical_net_J"] * 1e3:.4f} = E_ele {balance["electrical_J"] * 1e3:.4f}'
+        f' + E_damping {balance["damping_J"] * 1e3:.4f} + E_hysteresis {balance["hysteresis_J"] * 1e3:.4f}'
+        f' + dE_stored {balance["stored_change_J"] * 1e3:.4f}'
+        f'  (residual {balance["relative_residual"]:.2e} of the losses)'
+    )
+
+
+def format_report(report: Mapping[str, Any]) -> str:
+    """The whole printed report of a run, from its JSON form."""
+    scenario = report.get('scenario', '')
+    config = report.get('config', {})
+    if scenario == 'road':
+        table = format_road_table(report, str(config.get('road_class', 'profile')))
+    else:
+        table = format_utm_table(report, float(config.get('force_kn', math.nan)), float(config.get('load_kohm', math.nan)))
+    head = (
+        f'{scenario} run, engine {report.get("engine")}: {report.get("duration_s", 0.0):.1f} s simulated '
+        f'({report.get("samples")} samples) in {report.get("wall_time_s", 0.0):.2f} s wall time, '
+        f'{report.get("real_time_factor", 0.0):.0f}x real time'
+    )
+    return '\n'.join([head, table, format_energy_balance(report['energy_balance'])])

@@ -1,0 +1,90 @@
+"""Quarter car (MODEL.md section 6) against the analytic 2-DOF response, and full road runs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from piezo_bench.core import (
+    ProfileRoad,
+    QuarterCarParams,
+    QuarterCarPlant,
+    RoadParams,
+    TransducerParams,
+    rigid_stack_transfer,
+    simulate_road,
+)
+
+H = 1e-3
+CAR = QuarterCarParams()
+
+
+def _steady_response(signal: np.ndarray, t: np.ndarray, f_hz: float) -> complex:
+    basis = np.column_stack([np.cos(2 * np.pi * f_hz * t), np.sin(2 * np.pi * f_hz * t), np.ones_like(t)])
+    (c, s, _), *_ = np.linalg.lstsq(basis, signal, rcond=None)
+    return complex(c, -s)
+
+
+FREQS = [0.5, 1.0, 1.6, 3.0, 7.0, 10.5, 20.0]
+
+
+@pytest.mark.parametrize('f_hz', FREQS)
+def test_rigid_stack_plant_matches_the_2dof_transfer_function(f_hz: float) -> None:
+    periods = max(8, int(np.ceil(8 * f_hz)))
+    t = np.arange(0, int(round((periods / f_hz + 8.0) / H)) + 1) * H
+    road = 0.01 * np.sin(2 * np.pi * f_hz * t)
+    plant = QuarterCarPlant(CAR, H)
+    frame = plant.advance(road, np.zeros_like(t), np.zeros_like(t))
+    tail = t >= 8.0  # transients of the body mode (~1 Hz, zeta ~0.3) are gone
+    response = _steady_response(frame.sprung_displacement[tail], t[tail], f_hz) / complex(0.0, -0.01)
+    expected = complex(rigid_stack_transfer(CAR, np.array([f_hz]))[0])
+    assert abs(response) == pytest.approx(abs(expected), rel=2e-3)
+    assert np.angle(response / expected) == pytest.approx(0.0, abs=2e-3)
+
+
+@pytest.mark.parametrize('f_hz', [1.0, 10.5])
+def test_tightly_coupled_road_model_with_stiff_stack_is_the_rigid_car(f_hz: float) -> None:
+    """The stack is 5000x stiffer than the spring: the car barely notices it."""
+    t = np.arange(0, 12001) * H
+    road = ProfileRoad(t, 0.01 * np.sin(2 * np.pi * f_hz * t))
+    result = simulate_road(road, duration_s=12.0)
+    tail = t >= 8.0
+    response = _steady_response(result.signals['sprung_displacement'][tail], t[tail], f_hz) / complex(0.0, -0.01)
+    expected = complex(rigid_stack_transfer(CAR, np.array([f_hz]))[0])
+    assert abs(response / expected - 1.0) < 2e-3
+    # force on the stack is the strut force: compression x = F / k_eff, micro-metres
+    assert np.max(np.abs(result.signals['displacement'])) < 20e-6
+
+
+def test_stiffer_stack_converges_to_the_rigid_car() -> None:
+    t = np.arange(0, 12001) * H
+    road = ProfileRoad(t, 0.01 * np.sin(2 * np.pi * 10.5 * t))
+    errors = []
+    expected = complex(rigid_stack_transfer(CAR, np.array([10.5]))[0])
+    for factor in (0.01, 1.0):
+        stack = TransducerParams(stiffness_n_per_m=2.596e8 * factor)
+        x2 = simulate_road(road, duration_s=12.0, transducer=stack).signals['sprung_displacement']
+        resp = _steady_response(x2[t >= 8.0], t[t >= 8.0], 10.5) / complex(0.0, -0.01)
+        errors.append(abs(resp / expected - 1.0))
+    assert errors[1] < errors[0] / 10.0
+
+
+def test_energy_balance_closes_over_a_60_s_class_c_road() -> None:
+    result = simulate_road(RoadParams(road_class='C', seed=1), duration_s=60.0)
+    balance = result.report.energy_balance
+    assert balance.relative_residual < 5e-3
+    for term in (balance.electrical_J, balance.damping_J, balance.hysteresis_J):
+        assert term > 0.0
+    assert result.report.ideal.eta_NP < 1.0
+
+
+def test_halving_the_step_changes_road_p_ele_by_less_than_half_a_percent() -> None:
+    p1 = simulate_road(RoadParams(seed=4), duration_s=20.0, substeps=1).report.ideal.P_ele_W
+    p2 = simulate_road(RoadParams(seed=4), duration_s=20.0, substeps=2).report.ideal.P_ele_W
+    assert abs(p2 / p1 - 1.0) < 5e-3
+
+
+def test_harvested_power_scales_with_road_roughness() -> None:
+    """Linear plant, one S0 factor of 4 per class: P_ele scales by about 4 (hysteresis bends it)."""
+    p = [simulate_road(RoadParams(road_class=c, seed=2), duration_s=20.0).report.ideal.P_ele_W for c in 'CD']
+    assert 3.0 < p[1] / p[0] < 4.5
