@@ -57,16 +57,22 @@ def test_tightly_coupled_road_model_with_stiff_stack_is_the_rigid_car(f_hz: floa
 
 
 def test_stiffer_stack_converges_to_the_rigid_car() -> None:
-    t = np.arange(0, 12001) * H
-    road = ProfileRoad(t, 0.01 * np.sin(2 * np.pi * 10.5 * t))
-    errors = []
-    expected = complex(rigid_stack_transfer(CAR, np.array([10.5]))[0])
-    for factor in (0.01, 1.0):
-        stack = TransducerParams(stiffness_n_per_m=2.596e8 * factor)
-        x2 = simulate_road(road, duration_s=12.0, transducer=stack).signals['sprung_displacement']
-        resp = _steady_response(x2[t >= 8.0], t[t >= 8.0], 10.5) / complex(0.0, -0.01)
-        errors.append(abs(resp / expected - 1.0))
-    assert errors[1] < errors[0] / 10.0
+    """The car's deviation from the rigid-stack car scales with the stack's compliance.
+
+    At 10.5 Hz the 51 kOhm load is nearly open (omega R C ~ 11), so the compliance is
+    1 / (k + T^2 / C): the deviation shrinks by the ratio of open-circuit stiffnesses.
+    """
+    t = np.arange(0, 6001) * H
+    heights = 0.01 * np.sin(2 * np.pi * 10.5 * t)
+    rigid = QuarterCarPlant(CAR, H).advance(heights, np.zeros_like(t), np.zeros_like(t)).sprung_displacement
+    deviations = []
+    stacks = [TransducerParams(stiffness_n_per_m=2.596e8 * factor) for factor in (1.0, 10.0)]
+    for stack in stacks:
+        x2 = simulate_road(ProfileRoad(t, heights), duration_s=6.0, transducer=stack).signals['sprung_displacement']
+        deviations.append(np.max(np.abs(x2 - rigid)) / np.max(np.abs(rigid)))
+    assert deviations[0] < 1e-3  # ~k2 / k
+    expected = stacks[1].open_circuit_stiffness_n_per_m / stacks[0].open_circuit_stiffness_n_per_m
+    assert deviations[0] / deviations[1] == pytest.approx(expected, rel=0.05)
 
 
 def test_energy_balance_closes_over_a_60_s_class_c_road() -> None:
