@@ -6,8 +6,7 @@ from setuptools import find_packages, setup
 
 PACKAGE = 'piezo_bench'
 
-NODES = [
-]
+NODES = []
 
 setup(
     name=PACKAGE,

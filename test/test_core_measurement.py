@@ -32,7 +32,8 @@ def test_quantisation_error_is_within_half_a_step_and_on_the_grid() -> None:
 def test_saturation_is_counted() -> None:
     q, clipped = quantise(np.array([-12.0, 0.0, 10.5, 9.0]), DAQ)
     assert clipped == 2
-    assert q.max() <= 10.0 and q.min() >= -10.0
+    assert q.max() <= 10.0
+    assert q.min() >= -10.0
 
 
 def test_butterworth_magnitude_and_phase_at_cut_off() -> None:

@@ -31,7 +31,7 @@ FREQS = [0.5, 1.0, 1.6, 3.0, 7.0, 10.5, 20.0]
 @pytest.mark.parametrize('f_hz', FREQS)
 def test_rigid_stack_plant_matches_the_2dof_transfer_function(f_hz: float) -> None:
     periods = max(8, int(np.ceil(8 * f_hz)))
-    t = np.arange(0, int(round((periods / f_hz + 8.0) / H)) + 1) * H
+    t = np.arange(0, round((periods / f_hz + 8.0) / H) + 1) * H
     road = 0.01 * np.sin(2 * np.pi * f_hz * t)
     plant = QuarterCarPlant(CAR, H)
     frame = plant.advance(road, np.zeros_like(t), np.zeros_like(t))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -17,7 +19,7 @@ def _band_ratios(params: RoadParams, seconds: float) -> np.ndarray:
     n, g = spatial_psd(height, params.sample_rate_hz, params.speed_m_per_s, segment_m=400.0)
     edges = np.geomspace(BAND[0], BAND[1], 18)
     ratios = []
-    for lo, hi in zip(edges[:-1], edges[1:]):
+    for lo, hi in itertools.pairwise(edges):
         sel = (n >= lo) & (n < hi)
         assert np.count_nonzero(sel) >= 2
         ratios.append(np.mean(g[sel]) / np.mean(iso8608_psd(params, n[sel])))
@@ -73,7 +75,7 @@ def test_profile_road_resamples_and_refuses_to_extrapolate() -> None:
     frame = road.generate(1001)
     assert frame.height[250] == pytest.approx(0.005)
     assert frame.height[500] == pytest.approx(0.01)
-    with pytest.raises(ParameterError, match='covers 1.000 s'):
+    with pytest.raises(ParameterError, match=r'covers 1\.000 s'):
         road.generate(1)
 
 

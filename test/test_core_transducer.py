@@ -178,9 +178,7 @@ def test_power_maximum_over_load_where_two_port_theory_puts_it() -> None:
         tail = t >= 3.0
         simulated.append(np.sum(frame.energy[tail, 1]) / (t[tail][-1] - t[tail][0] + H))
     simulated = np.array(simulated)
-    theory = np.array(
-        [abs(_linear_voltage_per_force(LINEAR, rr, f_hz) * 500.0) ** 2 / (2 * rr) for rr in resistances]
-    )
+    theory = np.array([abs(_linear_voltage_per_force(LINEAR, rr, f_hz) * 500.0) ** 2 / (2 * rr) for rr in resistances])
     np.testing.assert_allclose(simulated, theory, rtol=2e-3)
     # maximum of the simulated curve: parabola in log R through the three best points
     k = int(np.argmax(simulated))
@@ -189,7 +187,7 @@ def test_power_maximum_over_load_where_two_port_theory_puts_it() -> None:
     r_peak = math.exp(-b / (2 * a))
     r_theory = 1.0 / (omega * LINEAR.free_capacitance_f)
     exact = scipy.optimize.minimize_scalar(
-        lambda lr: -abs(_linear_voltage_per_force(LINEAR, math.exp(lr), f_hz)) ** 2 / math.exp(lr),
+        lambda lr: -(abs(_linear_voltage_per_force(LINEAR, math.exp(lr), f_hz)) ** 2) / math.exp(lr),
         bounds=(math.log(5e3), math.log(1e5)),
         method='bounded',
     )

@@ -13,7 +13,7 @@ from .csvio import InputFileError
 from .scenario import RunConfig, json_safe, run_inprocess
 from .tables import format_report
 
-__all__ = ['main', 'build_parser']
+__all__ = ['build_parser', 'main']
 
 ENGINES = ('inprocess',)
 
@@ -61,9 +61,7 @@ def _config_from_args(args: argparse.Namespace) -> RunConfig:
         'substeps': args.substeps,
     }
     if args.scenario == 'road':
-        return RunConfig(
-            **common, road_class=args.road_class, speed_kmh=args.speed_kmh, road_profile=args.road_profile
-        )
+        return RunConfig(**common, road_class=args.road_class, speed_kmh=args.speed_kmh, road_profile=args.road_profile)
     return RunConfig(
         **common,
         waveform=args.waveform,

@@ -18,9 +18,7 @@ class InputFileError(ValueError):
     """A file given by the user is missing or malformed; the message names file and problem."""
 
 
-def read_columns(
-    path: str | Path, required: tuple[str, ...], optional: tuple[str, ...] = ()
-) -> dict[str, FloatArray]:
+def read_columns(path: str | Path, required: tuple[str, ...], optional: tuple[str, ...] = ()) -> dict[str, FloatArray]:
     """Read the named numeric columns of a CSV file with a header row.
 
     ``required`` must all be present; of ``optional``, those present are returned.
@@ -71,12 +69,12 @@ def write_columns(path: str | Path, columns: dict[str, FloatArray]) -> None:
     arrays = [np.asarray(columns[name], dtype=np.float64) for name in names]
     lengths = {a.size for a in arrays}
     if len(lengths) > 1:
-        msg = f'columns of unequal length: {dict(zip(names, (a.size for a in arrays)))}'
+        msg = f'columns of unequal length: {dict(zip(names, (a.size for a in arrays), strict=True))}'
         raise ValueError(msg)
     file = Path(path)
     file.parent.mkdir(parents=True, exist_ok=True)
     with file.open('w', newline='', encoding='utf-8') as handle:
         writer = csv.writer(handle)
         writer.writerow(names)
-        for row in zip(*arrays):
+        for row in zip(*arrays, strict=True):
             writer.writerow([repr(float(v)) for v in row])

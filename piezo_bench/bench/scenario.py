@@ -26,7 +26,7 @@ from ..core import (
 from ..core.utm import Excitation
 from .csvio import read_columns
 
-__all__ = ['RunConfig', 'run_inprocess', 'report_dict']
+__all__ = ['RunConfig', 'report_dict', 'run_inprocess']
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-__all__ = ['format_road_table', 'format_utm_table', 'format_energy_balance', 'format_report']
+__all__ = ['format_energy_balance', 'format_report', 'format_road_table', 'format_utm_table']
 
 
 def _fmt(value: Any, scale: float, digits: int) -> str:
@@ -72,7 +72,8 @@ def format_report(report: Mapping[str, Any]) -> str:
     if scenario == 'road':
         table = format_road_table(report, str(config.get('road_class', 'profile')))
     else:
-        table = format_utm_table(report, float(config.get('force_kn', math.nan)), float(config.get('load_kohm', math.nan)))
+        force_kn = float(config.get('force_kn', math.nan))
+        table = format_utm_table(report, force_kn, float(config.get('load_kohm', math.nan)))
     head = (
         f'{scenario} run, engine {report.get("engine")}: {report.get("duration_s", 0.0):.1f} s simulated '
         f'({report.get("samples")} samples) in {report.get("wall_time_s", 0.0):.2f} s wall time, '

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ['play_sum', 'solve_play_voltage', 'play_response', 'run_steps']
+__all__ = ['play_response', 'play_sum', 'run_steps', 'solve_play_voltage']
 
 
 @njit(cache=True)
@@ -72,23 +72,16 @@ def solve_play_voltage(
         k = last - 1
         while k >= 0 and g[k] > 0.0:
             k -= 1
-        if k < 0:
-            hi = kinks[0] - g[0] / tail
-        else:
-            hi = kinks[k] - g[k] * (kinks[k + 1] - kinks[k]) / (g[k + 1] - g[k])
-    if hi < lo:
-        return lo
-    if v_prev < lo:
-        return lo
+        hi = kinks[0] - g[0] / tail if k < 0 else kinks[k] - g[k] * (kinks[k + 1] - kinks[k]) / (g[k + 1] - g[k])
+    if hi < lo or v_prev < lo:
+        return float(lo)
     if v_prev > hi:
-        return hi
-    return v_prev
+        return float(hi)
+    return float(v_prev)
 
 
 @njit(cache=True)
-def play_response(
-    v: np.ndarray, p: np.ndarray, r: np.ndarray, w: np.ndarray, out_q: np.ndarray
-) -> float:
+def play_response(v: np.ndarray, p: np.ndarray, r: np.ndarray, w: np.ndarray, out_q: np.ndarray) -> float:
     """Drive the play operators with the sequence ``v``; write ``q`` and return the dissipation.
 
     ``p`` is updated in place. The dissipated energy is ``sum_j r_j w_j sum |dp_j|`` [J]:
@@ -169,9 +162,7 @@ def run_steps(
                 # charge balance at the end of the sub-step:
                 # Q_PI(v_h1) = q_p + q_base + charge_row[dvh] * (v_h1 - v_h) / dt
                 slope = charge_row[i_dvh] / sub_s
-                vh_next = solve_play_voltage(
-                    play_state, thresholds, slopes, slope, qp + q_base - slope * vh, vh
-                )
+                vh_next = solve_play_voltage(play_state, thresholds, slopes, slope, qp + q_base - slope * vh, vh)
                 z[i_dvh] = (vh_next - vh) / sub_s
                 total = 0.0
                 for j in range(play_state.size):

@@ -23,15 +23,15 @@ from numpy.typing import NDArray
 from .measurement import simpson_integral
 
 __all__ = [
-    'PowerFigures',
-    'EnergyBalance',
     'EfficiencyReport',
+    'EnergyBalance',
     'IdealSignals',
     'MeasuredSignals',
+    'PowerFigures',
+    'cycle_bounds',
+    'energy_balance',
     'ideal_figures',
     'measured_figures',
-    'energy_balance',
-    'cycle_bounds',
 ]
 
 FloatArray = NDArray[np.float64]
@@ -130,8 +130,8 @@ def _ratio(num: float, den: float) -> float:
 def cycle_bounds(n_samples: int, sample_period_s: float, period_s: float) -> list[tuple[int, int]]:
     """Sample index pairs ``(first, last)`` of each whole cycle of ``period_s`` in the run."""
     duration = (n_samples - 1) * sample_period_s
-    n_cycles = int(math.floor(duration / period_s + 1e-9))
-    edges = [int(round(c * period_s / sample_period_s)) for c in range(n_cycles + 1)]
+    n_cycles = math.floor(duration / period_s + 1e-9)
+    edges = [round(c * period_s / sample_period_s) for c in range(n_cycles + 1)]
     return [(edges[c], min(edges[c + 1], n_samples - 1)) for c in range(n_cycles)]
 
 

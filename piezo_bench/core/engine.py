@@ -32,7 +32,7 @@ from .stepping import StepFrame, StepSimulator
 from .transducer import build_force_driven_model
 from .utm import Excitation, ProfileExcitation
 
-__all__ = ['SimulationResult', 'simulate_utm', 'simulate_road', 'PORT_SIGNALS', 'MEASURED_SIGNALS']
+__all__ = ['MEASURED_SIGNALS', 'PORT_SIGNALS', 'SimulationResult', 'simulate_road', 'simulate_utm']
 
 FloatArray = NDArray[np.float64]
 
@@ -66,9 +66,13 @@ class SimulationResult:
         return self.duration_s / self.wall_time_s if self.wall_time_s > 0.0 else math.inf
 
 
+def _sample_times(n: int, sample_period_s: float) -> FloatArray:
+    return np.asarray(np.arange(n, dtype=np.float64) * sample_period_s, dtype=np.float64)
+
+
 def _sample_count(duration_s: float, sample_period_s: float) -> int:
     require_positive('duration_s', duration_s)
-    n = int(round(duration_s / sample_period_s)) + 1
+    n = round(duration_s / sample_period_s) + 1
     if n < 3:
         msg = f'duration_s must span at least 2 samples, got {duration_s!r}'
         raise ParameterError(msg)
@@ -87,7 +91,7 @@ def _finish(
     parameters: dict[str, object],
 ) -> SimulationResult:
     h = sim.sample_period_s
-    signals: dict[str, FloatArray] = {'time': np.arange(len(frame)) * h}
+    signals: dict[str, FloatArray] = {'time': _sample_times(len(frame), h)}
     signals.update(extra)
     for name in PORT_SIGNALS:
         signals[name] = frame.output(name)
@@ -110,9 +114,7 @@ def _finish(
         m = chain.process(signals['force'], signals['displacement'], signals['voltage'], signals['current'])
         for name in PORT_SIGNALS:
             signals[f'measured_{name}'] = getattr(m, name)
-        measured = measured_figures(
-            MeasuredSignals(h, m.force, m.velocity, m.voltage, m.current), period_s
-        )
+        measured = measured_figures(MeasuredSignals(h, m.force, m.velocity, m.voltage, m.current), period_s)
         parameters['adc_clipped_samples'] = dict(chain.clipped_total)
     report = EfficiencyReport(
         duration_s=(len(frame) - 1) * h,
@@ -162,7 +164,7 @@ def simulate_utm(
     require_positive('sample_rate_hz', sample_rate_hz)
     h = 1.0 / sample_rate_hz
     n = _sample_count(duration_s, h)
-    force = excitation.force(np.arange(n) * h)
+    force = excitation.force(_sample_times(n, h))
     sim = StepSimulator(build_force_driven_model(transducer, load.conductance_s), h, substeps)
     period = getattr(excitation, 'period_s', None)
     if isinstance(excitation, ProfileExcitation):
@@ -170,8 +172,15 @@ def simulate_utm(
     stored_start = sim.initial_stored_energy(force[:1])
     frame = sim.advance(force[:, None])
     return _finish(
-        'utm', sim, frame, stored_start, daq if daq is not None else DaqParams(sample_rate_hz=sample_rate_hz),
-        period, {}, started, {'excitation': excitation, 'load': load, 'transducer': transducer},
+        'utm',
+        sim,
+        frame,
+        stored_start,
+        daq if daq is not None else DaqParams(sample_rate_hz=sample_rate_hz),
+        period,
+        {},
+        started,
+        {'excitation': excitation, 'load': load, 'transducer': transducer},
     )
 
 
@@ -221,6 +230,13 @@ def simulate_road(
         'sprung_displacement': frame.state('sprung_displacement'),
     }
     return _finish(
-        'road', sim, frame, stored_start, daq if daq is not None else DaqParams(sample_rate_hz=sample_rate),
-        None, extra, started, {'road': road, 'car': car, 'load': load, 'transducer': transducer},
+        'road',
+        sim,
+        frame,
+        stored_start,
+        daq if daq is not None else DaqParams(sample_rate_hz=sample_rate),
+        None,
+        extra,
+        started,
+        {'road': road, 'car': car, 'load': load, 'transducer': transducer},
     )

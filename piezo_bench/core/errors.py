@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ['ParameterError', 'require_finite', 'require_positive', 'require_non_negative']
+__all__ = ['ParameterError', 'require_finite', 'require_non_negative', 'require_positive']
 
 
 class ParameterError(ValueError):

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from .params import LoadParams
 
-__all__ = ['ResistiveLoad', 'HarvestFrame']
+__all__ = ['HarvestFrame', 'ResistiveLoad']
 
 FloatArray = NDArray[np.float64]
 

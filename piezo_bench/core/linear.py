@@ -21,7 +21,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-__all__ = ['FohSystem', 'FohDiscretisation', 'discretise_foh']
+__all__ = ['FohDiscretisation', 'FohSystem', 'discretise_foh']
 
 FloatArray = NDArray[np.float64]
 
@@ -94,12 +94,10 @@ def _quadratic_form_integral(a_aug: FloatArray, weight: FloatArray, step_s: floa
         # W(2h) = W(h) + Phi(h)^T W(h) Phi(h)
         gram = gram + phi.T @ gram @ phi
         phi = phi @ phi
-    return 0.5 * (gram + gram.T)
+    return np.asarray(0.5 * (gram + gram.T), dtype=np.float64)
 
 
-def discretise_foh(
-    system: FohSystem, step_s: float, weights: list[FloatArray] | None = None
-) -> FohDiscretisation:
+def discretise_foh(system: FohSystem, step_s: float, weights: list[FloatArray] | None = None) -> FohDiscretisation:
     """Exact FOH discretisation of ``system`` over ``step_s``, with the energy forms ``weights``.
 
     Parameters

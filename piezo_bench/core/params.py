@@ -18,14 +18,14 @@ from .errors import (
 )
 
 __all__ = [
-    'ROAD_CLASS_S0_M3',
     'LAB_LOADS_OHM',
+    'ROAD_CLASS_S0_M3',
+    'DaqParams',
     'HysteresisParams',
-    'TransducerParams',
     'LoadParams',
     'QuarterCarParams',
     'RoadParams',
-    'DaqParams',
+    'TransducerParams',
     'scalar_fields',
 ]
 
@@ -73,7 +73,7 @@ class HysteresisParams:
                 f'{len(self.thresholds_v)} and {len(self.slopes_f)}'
             )
             raise ParameterError(msg)
-        for j, (r, w) in enumerate(zip(self.thresholds_v, self.slopes_f)):
+        for j, (r, w) in enumerate(zip(self.thresholds_v, self.slopes_f, strict=True)):
             require_non_negative(f'hysteresis threshold r_{j + 1} [V]', r)
             require_non_negative(f'hysteresis slope w_{j + 1} [F]', w)
         if self.thresholds_v and sum(self.slopes_f) <= 0.0:
@@ -261,7 +261,7 @@ class DaqParams:
     @property
     def adc_lsb_v(self) -> float:
         """One ADC step over the full span ``2 * adc_range_v`` [V]."""
-        return 2.0 * self.adc_range_v / 2**self.adc_bits
+        return float(2.0 * self.adc_range_v / 2.0**self.adc_bits)
 
 
 def scalar_fields(params: object) -> dict[str, float | int | str]:

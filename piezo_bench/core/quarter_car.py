@@ -23,10 +23,10 @@ from .stepping import CoupledModel, StepSimulator
 from .transducer import stack_energy_weights
 
 __all__ = [
-    'build_road_model',
-    'build_rigid_plant_model',
-    'QuarterCarPlant',
     'PlantFrame',
+    'QuarterCarPlant',
+    'build_rigid_plant_model',
+    'build_road_model',
     'rigid_stack_transfer',
 ]
 
@@ -39,9 +39,7 @@ def _unit(n: int, i: int) -> FloatArray:
     return e
 
 
-def build_road_model(
-    car: QuarterCarParams, stack: TransducerParams, conductance_s: float
-) -> CoupledModel:
+def build_road_model(car: QuarterCarParams, stack: TransducerParams, conductance_s: float) -> CoupledModel:
     """Quarter car and stack coupled tightly: states ``[x1, x1', x2, x2', x, x', v_t]``.
 
     Known input: the road height ``x0`` [m].
@@ -170,9 +168,7 @@ class QuarterCarPlant:
         self.car = car
         self._sim = StepSimulator(build_rigid_plant_model(car), sample_period_s, substeps)
 
-    def advance(
-        self, road_height: FloatArray, stack_compression: FloatArray, stack_velocity: FloatArray
-    ) -> PlantFrame:
+    def advance(self, road_height: FloatArray, stack_compression: FloatArray, stack_velocity: FloatArray) -> PlantFrame:
         """Advance over the samples of ``road_height`` with the given stack motion."""
         known = np.column_stack([road_height, stack_compression])
         frame = self._sim.advance(known)

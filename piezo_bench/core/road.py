@@ -30,10 +30,10 @@ from .params import RoadParams
 
 __all__ = [
     'REFERENCE_SPATIAL_FREQUENCY',
-    'iso8608_psd',
+    'ProfileRoad',
     'RoadFrame',
     'RoadGenerator',
-    'ProfileRoad',
+    'iso8608_psd',
     'spatial_psd',
 ]
 
@@ -75,9 +75,7 @@ def _time_psd(params: RoadParams, f_hz: FloatArray) -> FloatArray:
     return iso8608_psd(params, f_hz / v) / v
 
 
-def _fit_sections(
-    params: RoadParams, target: FloatArray, f_hz: FloatArray, f_lo: float, f_hi: float
-) -> list[_Section]:
+def _fit_sections(params: RoadParams, target: FloatArray, f_hz: FloatArray, f_lo: float, f_hi: float) -> list[_Section]:
     """Non-negative sum of first-order spectra ``2 sigma_i^2 / (omega^2 + omega_i^2)`` fitted to
     ``target`` in relative least squares, corners log-spaced over ``[f_lo, f_hi]``."""
     count = max(8, int(6 * np.log10(f_hi / f_lo)))
@@ -86,7 +84,7 @@ def _fit_sections(
     scale = np.linalg.norm(basis, axis=0)  # unit columns: NNLS is badly conditioned otherwise
     scaled, _ = scipy.optimize.nnls(basis / scale, np.ones_like(f_hz), maxiter=50 * count)
     weights = scaled / scale
-    return [_Section(float(c), float(np.sqrt(s2))) for c, s2 in zip(corners, weights) if s2 > 0.0]
+    return [_Section(float(c), float(np.sqrt(s2))) for c, s2 in zip(corners, weights, strict=True) if s2 > 0.0]
 
 
 @dataclass(frozen=True)
@@ -165,9 +163,7 @@ class RoadGenerator:
         self._integrated = integrated
         self._sections = [_discretise_section(sec, omega_c, h, integrated) for sec in sections]
         # state per section: [y, x]
-        self._state = np.array(
-            [sec.stationary_cholesky @ self._rng.standard_normal(2) for sec in self._sections]
-        )
+        self._state = np.array([sec.stationary_cholesky @ self._rng.standard_normal(2) for sec in self._sections])
         self._previous_height = self._current_height()
         self._emitted = 0
 
@@ -202,7 +198,9 @@ class RoadGenerator:
                     y_start = np.concatenate([[y_prev], y[:-1]])  # y_k for each step k
                     drive_x = sec.coupling * y_start + sec.noise_cholesky[1] @ e.T
                     x, _ = scipy.signal.lfilter(
-                        [1.0], [1.0, -sec.integrator_decay], drive_x,
+                        [1.0],
+                        [1.0, -sec.integrator_decay],
+                        drive_x,
                         zi=[sec.integrator_decay * self._state[j, 1]],
                     )
                     height[offset:] += x
@@ -285,7 +283,7 @@ def spatial_psd(
     Returns ``(n [cycles/m], G_d [m^3])``.
     """
     spacing_m = speed_m_per_s / sample_rate_hz
-    nperseg = min(len(height_m), int(round(segment_m / spacing_m)))
+    nperseg = min(len(height_m), round(segment_m / spacing_m))
     n, g = scipy.signal.welch(
         np.asarray(height_m, dtype=np.float64), fs=1.0 / spacing_m, nperseg=nperseg, detrend='linear'
     )

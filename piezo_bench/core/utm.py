@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from .errors import ParameterError, require_finite, require_non_negative, require_positive
 
-__all__ = ['StepExcitation', 'SineExcitation', 'ProfileExcitation', 'Excitation']
+__all__ = ['Excitation', 'ProfileExcitation', 'SineExcitation', 'StepExcitation']
 
 FloatArray = NDArray[np.float64]
 
