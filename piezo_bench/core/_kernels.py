@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ['play_response', 'play_sum', 'run_steps', 'solve_play_voltage']
+__all__ = ['play_response', 'play_sum', 'run_steps', 'solve_play_voltage', 'solve_play_voltage_into']
 
 
 @njit(cache=True)
@@ -32,12 +32,28 @@ def play_sum(v: float, p: np.ndarray, r: np.ndarray, w: np.ndarray) -> float:
 def solve_play_voltage(
     p: np.ndarray, r: np.ndarray, w: np.ndarray, slope: float, offset: float, v_prev: float
 ) -> float:
+    """Solve ``sum_j w_j P_{r_j}[v] = offset + slope * v`` (see `solve_play_voltage_into`)."""
+    return solve_play_voltage_into(p, r, w, slope, offset, v_prev, np.empty(2 * p.size), np.empty(2 * p.size))
+
+
+@njit(cache=True)
+def solve_play_voltage_into(
+    p: np.ndarray,
+    r: np.ndarray,
+    w: np.ndarray,
+    slope: float,
+    offset: float,
+    v_prev: float,
+    kinks: np.ndarray,
+    g: np.ndarray,
+) -> float:
     """Solve ``sum_j w_j P_{r_j}[v] = offset + slope * v`` for ``v`` (``slope <= 0``).
 
     The left side is monotone and piecewise linear in ``v`` with kinks at ``p_j +- r_j``, so
     ``g(v) = lhs - rhs`` is non-decreasing and its zero set is a point or an interval. An
     interval (every operator in its dead band and no current through the circuit) is
-    resolved by keeping ``v`` as close to ``v_prev`` as the zero set allows.
+    resolved by keeping ``v`` as close to ``v_prev`` as the zero set allows. ``kinks`` and
+    ``g`` are scratch arrays of length ``2 n``.
     """
     n = p.size
     tail = -slope
@@ -45,12 +61,10 @@ def solve_play_voltage(
         tail += w[j]
     if tail <= 0.0:
         return v_prev
-    kinks = np.empty(2 * n)
     for j in range(n):
         kinks[2 * j] = p[j] - r[j]
         kinks[2 * j + 1] = p[j] + r[j]
     kinks.sort()
-    g = np.empty(2 * n)
     for k in range(2 * n):
         g[k] = play_sum(kinks[k], p, r, w) - slope * kinks[k] - offset
     last = 2 * n - 1
@@ -139,6 +153,9 @@ def run_steps(
     sub_s = step_s / substeps
     z = np.zeros(nz)
     s_next = np.empty(ns)
+    acc_forms = np.zeros(nf)
+    kinks = np.empty(2 * play_state.size)
+    g_scratch = np.empty(2 * play_state.size)
     vh = hyst_state[0]
     qp = hyst_state[1]
     for i in range(known.shape[0] - 1):
@@ -162,7 +179,9 @@ def run_steps(
                 # charge balance at the end of the sub-step:
                 # Q_PI(v_h1) = q_p + q_base + charge_row[dvh] * (v_h1 - v_h) / dt
                 slope = charge_row[i_dvh] / sub_s
-                vh_next = solve_play_voltage(play_state, thresholds, slopes, slope, qp + q_base - slope * vh, vh)
+                vh_next = solve_play_voltage_into(
+                    play_state, thresholds, slopes, slope, qp + q_base - slope * vh, vh, kinks, g_scratch
+                )
                 z[i_dvh] = (vh_next - vh) / sub_s
                 total = 0.0
                 for j in range(play_state.size):
@@ -183,16 +202,17 @@ def run_steps(
                 for c in range(nz):
                     acc += transition[s, c] * z[c]
                 s_next[s] = acc
+            # energy integrals z^T W_m z (dense and branch-free: it vectorises)
             for m in range(nf):
                 acc = 0.0
                 for a in range(nz):
-                    za = z[a]
-                    if za != 0.0:
-                        row = 0.0
-                        for b in range(nz):
-                            row += forms[m, a, b] * z[b]
-                        acc += za * row
-                out_energy[i, m] += acc
+                    row = 0.0
+                    for b in range(nz):
+                        row += forms[m, a, b] * z[b]
+                    acc += z[a] * row
+                acc_forms[m] = acc
+            for m in range(nf):
+                out_energy[i, m] += acc_forms[m]
             for s in range(ns):
                 state[s] = s_next[s]
         for s in range(ns):
