@@ -25,7 +25,6 @@ setup(
     maintainer_email='piezo-bench@example.org',
     description='ROS 2 virtual test bench for piezoelectric energy harvesting in suspensions',
     license='Apache-2.0',
-    tests_require=['pytest'],
     python_requires='>=3.11',
     entry_points={
         'console_scripts': [
