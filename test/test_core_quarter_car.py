@@ -9,10 +9,13 @@ from piezo_bench.core import (
     ProfileRoad,
     QuarterCarParams,
     QuarterCarPlant,
+    RoadGenerator,
     RoadParams,
+    StackLaw,
     TransducerParams,
     rigid_stack_transfer,
     simulate_road,
+    simulate_road_split,
 )
 
 H = 1e-3
@@ -34,7 +37,7 @@ def test_rigid_stack_plant_matches_the_2dof_transfer_function(f_hz: float) -> No
     t = np.arange(0, round((periods / f_hz + 8.0) / H) + 1) * H
     road = 0.01 * np.sin(2 * np.pi * f_hz * t)
     plant = QuarterCarPlant(CAR, H)
-    frame = plant.advance(road, np.zeros_like(t), np.zeros_like(t))
+    frame = plant.advance(road)
     tail = t >= 8.0  # transients of the body mode (~1 Hz, zeta ~0.3) are gone
     response = _steady_response(frame.sprung_displacement[tail], t[tail], f_hz) / complex(0.0, -0.01)
     expected = complex(rigid_stack_transfer(CAR, np.array([f_hz]))[0])
@@ -64,7 +67,7 @@ def test_stiffer_stack_converges_to_the_rigid_car() -> None:
     """
     t = np.arange(0, 6001) * H
     heights = 0.01 * np.sin(2 * np.pi * 10.5 * t)
-    rigid = QuarterCarPlant(CAR, H).advance(heights, np.zeros_like(t), np.zeros_like(t)).sprung_displacement
+    rigid = QuarterCarPlant(CAR, H).advance(heights).sprung_displacement
     deviations = []
     stacks = [TransducerParams(stiffness_n_per_m=2.596e8 * factor) for factor in (1.0, 10.0)]
     for stack in stacks:
@@ -94,3 +97,23 @@ def test_harvested_power_scales_with_road_roughness() -> None:
     """Linear plant, one S0 factor of 4 per class: P_ele scales by about 4 (hysteresis bends it)."""
     p = [simulate_road(RoadParams(road_class=c, seed=2), duration_s=20.0).report.ideal.P_ele_W for c in 'CD']
     assert 3.0 < p[1] / p[0] < 4.5
+
+
+def test_frame_split_coupling_agrees_with_the_tight_engine() -> None:
+    """The node bench's scheme (stack law + residual force one frame late) changes < 0.5 %."""
+    tight = simulate_road(RoadParams(seed=3), duration_s=30.0).report.ideal
+    split = simulate_road_split(RoadParams(seed=3), duration_s=30.0).report.ideal
+    for name in ('P_ele_W', 'P_mec_net_W', 'P_mec_in_W', 'eta_NP'):
+        assert getattr(split, name) == pytest.approx(getattr(tight, name), rel=5e-3), name
+
+
+def test_the_announced_stack_law_carries_nearly_all_of_the_force() -> None:
+    """Without the residual force the car with the stack law is within 5 % of the exact force:
+    the part that travels one frame late is a small correction."""
+    t = np.arange(0, 10001) * H
+    heights = RoadGenerator(RoadParams(seed=3)).generate(t.size).height
+    tight = simulate_road(ProfileRoad(t, heights), duration_s=10.0)
+    law = StackLaw.of(TransducerParams())
+    rigid_law_force = QuarterCarPlant(CAR, H, law).advance(heights).force  # residual ignored
+    # the residual force is a small correction on the stack law's own force
+    assert np.max(np.abs(rigid_law_force - tight.signals['force'])) < 0.05 * np.max(np.abs(tight.signals['force']))

@@ -10,12 +10,13 @@ from pathlib import Path
 
 from ..core import ParameterError
 from .csvio import InputFileError
-from .scenario import RunConfig, json_safe, run_inprocess
+from .runner import BenchError, BenchRunner
+from .scenario import RunConfig, json_safe, report_dict, run_inprocess
 from .tables import format_report
 
 __all__ = ['build_parser', 'main']
 
-ENGINES = ('inprocess',)
+ENGINES = ('nodes', 'inprocess')
 
 
 def _add_common_run_options(parser: argparse.ArgumentParser) -> None:
@@ -26,6 +27,12 @@ def _add_common_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--report-json', type=Path, default=None, help='write the report as JSON here')
     parser.add_argument('--engine', choices=ENGINES, default=ENGINES[0], help='how to run the models')
     parser.add_argument('--substeps', type=int, default=1, help='exact sub-steps per sample')
+    parser.add_argument('--bag', type=Path, default=None, help='record every topic into this bag directory')
+    parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap', help='bag storage format')
+    parser.add_argument('--real-time', action='store_true', help='pace the source to the wall clock')
+    parser.add_argument('--domain-id', type=int, default=None, help='ROS domain of the node bench (default: random)')
+    parser.add_argument('--timeout-s', type=float, default=10.0, help='a node silent this long fails the run [s]')
+    parser.add_argument('--log-dir', type=Path, default=None, help='node logs (default: a temporary folder)')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -59,6 +66,7 @@ def _config_from_args(args: argparse.Namespace) -> RunConfig:
         'load_kohm': args.load_kohm,
         'frame_size': args.frame_size,
         'substeps': args.substeps,
+        'real_time': args.real_time,
     }
     if args.scenario == 'road':
         return RunConfig(**common, road_class=args.road_class, speed_kmh=args.speed_kmh, road_profile=args.road_profile)
@@ -72,10 +80,53 @@ def _config_from_args(args: argparse.Namespace) -> RunConfig:
     )
 
 
+def _progress_bar(fraction: float) -> None:
+    if not sys.stderr.isatty():
+        return
+    width = 40
+    filled = round(width * fraction)
+    sys.stderr.write(f'\r[{"#" * filled}{"." * (width - filled)}] {100 * fraction:5.1f} %')
+    if fraction >= 1.0:
+        sys.stderr.write('\n')
+    sys.stderr.flush()
+
+
+def _run_nodes(config: RunConfig, args: argparse.Namespace) -> dict[str, object]:
+    if args.bag is not None and args.bag.exists():
+        msg = f'{args.bag}: exists already; the recorder does not overwrite a bag'
+        raise InputFileError(msg)
+    runner = BenchRunner(
+        config.scenario,
+        config.node_overrides(),
+        bag=args.bag,
+        bag_storage=args.storage,
+        config_json=json.dumps(json_safe(config.to_dict())),
+        domain_id=args.domain_id,
+        log_dir=args.log_dir,
+        timeout_s=args.timeout_s,
+        progress=_progress_bar,
+        total_frames=config.total_frames(),
+    )
+    outcome = runner.run()
+    report = report_dict(config, 'nodes', outcome.report, outcome.run_wall_s)
+    report['startup_s'] = outcome.startup_s
+    report['command_wall_time_s'] = outcome.total_wall_s
+    report['harvested_J'] = outcome.report.get('harvested_J')
+    report['log_dir'] = str(outcome.log_dir)
+    if args.bag is not None:
+        report['bag'] = str(args.bag)
+    return report
+
+
 def _command_run(args: argparse.Namespace) -> int:
     config = _config_from_args(args)
-    _, report = run_inprocess(config)
+    if args.engine == 'inprocess':
+        _, report = run_inprocess(config)
+    else:
+        report = _run_nodes(config, args)
     print(format_report(report))
+    if report.get('bag'):
+        print(f'bag written to {report["bag"]}')
     if args.report_json is not None:
         args.report_json.parent.mkdir(parents=True, exist_ok=True)
         args.report_json.write_text(json.dumps(json_safe(report), indent=2) + '\n', encoding='utf-8')
@@ -89,7 +140,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == 'run':
             return _command_run(args)
-    except (ParameterError, InputFileError) as exc:
+    except (ParameterError, InputFileError, BenchError) as exc:
         print(f'piezo-bench: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -124,6 +124,57 @@ class RunConfig:
         out['duration_s'] = self.resolved_duration_s()
         return out
 
+    def period_s(self) -> float | None:
+        """The excitation period of a periodic run (``None`` for roads and aperiodic profiles)."""
+        if self.scenario == 'road':
+            return None
+        excitation = self.excitation()
+        return excitation.period_s
+
+    def total_frames(self) -> int:
+        samples = round(self.resolved_duration_s() * self.sample_rate_hz) + 1
+        return -(-samples // self.frame_size)
+
+    def node_overrides(self) -> dict[str, dict[str, Any]]:
+        """``-p`` overrides per node that turn the scenario YAML into this run."""
+        source: dict[str, Any] = {
+            'duration_s': self.resolved_duration_s(),
+            'frame_size': self.frame_size,
+            'sample_rate_hz': self.sample_rate_hz,
+            'real_time': self.real_time,
+        }
+        period = self.period_s()
+        overrides: dict[str, dict[str, Any]] = {
+            'harvester': {'load.resistance_ohm': self.load_kohm * 1e3},
+            'transducer': {'substeps': self.substeps},
+            'efficiency_monitor': {'period_s': 0.0 if period is None else float(period)},
+        }
+        if self.scenario == 'road':
+            # validate here: a bad class is a one-line error before any node starts
+            self.road_params  # noqa: B018
+            source.update(
+                {
+                    'road.road_class': self.road_class,
+                    'road.speed_m_per_s': self.speed_kmh / 3.6,
+                    'road.seed': self.seed,
+                    'road.sample_rate_hz': self.sample_rate_hz,
+                    'profile_file': str(Path(self.road_profile).resolve()) if self.road_profile else '',
+                }
+            )
+            overrides['road_generator'] = source
+        else:
+            self.excitation()
+            source.update(
+                {
+                    'waveform': self.waveform,
+                    'force_n': self.force_kn * 1e3,
+                    'frequency_hz': self.frequency_hz,
+                    'profile_file': str(Path(self.profile).resolve()) if self.profile else '',
+                }
+            )
+            overrides['utm'] = source
+        return overrides
+
 
 def run_inprocess(config: RunConfig) -> tuple[SimulationResult, dict[str, Any]]:
     """Run the tightly coupled in-process engine; return the result and its report dict."""

@@ -131,10 +131,12 @@ def run_steps(
     substeps: int,
     step_s: float,
     has_hysteresis: bool,
+    stored_diag: np.ndarray,
     out_states: np.ndarray,
     out_hyst: np.ndarray,
     out_energy: np.ndarray,
     out_dissipated: np.ndarray,
+    out_stored: np.ndarray,
 ) -> None:
     """Advance ``known.shape[0] - 1`` sample intervals.
 
@@ -142,7 +144,8 @@ def run_steps(
     (plant states), ``hyst_state`` (``[v_h, q_p]``) and ``play_state`` are updated in place.
     ``transition``, ``charge_row`` and ``forms`` are for one sub-step of ``step_s / substeps``.
     Row ``i`` of each output is the end of interval ``i``: states, ``[v_h, q_p]``, the exact
-    energy integrals of ``forms`` and the hysteresis dissipation over the interval.
+    energy integrals of ``forms`` and the hysteresis dissipation over the interval, and the
+    stored energy ``sum_s stored_diag[s] state[s]^2 + sum_j w_j p_j^2 / 2`` at its end.
     """
     ns = state.size
     nk = known.shape[1]
@@ -220,5 +223,11 @@ def run_steps(
         out_hyst[i, 0] = vh
         out_hyst[i, 1] = qp
         out_dissipated[i] = dissipated
+        stored = 0.0
+        for s in range(ns):
+            stored += stored_diag[s] * state[s] * state[s]
+        for j in range(play_state.size):
+            stored += 0.5 * slopes[j] * play_state[j] * play_state[j]
+        out_stored[i] = stored
     hyst_state[0] = vh
     hyst_state[1] = qp

@@ -99,13 +99,15 @@ class EfficiencyReport:
 
 @dataclass
 class IdealSignals:
-    """Samples of the port variables and the exact energy of each interval ending at a sample."""
+    """Sampled port powers and the exact energy of each interval ending at a sample.
+
+    ``mechanical_power`` is ``F x'`` and ``electrical_power`` is ``v_p i_p`` at the samples [W]
+    (for the peaks); the ``step_*`` arrays are the exact energies of each interval [J].
+    """
 
     sample_period_s: float
-    force: FloatArray
-    velocity: FloatArray
-    voltage: FloatArray
-    current: FloatArray
+    mechanical_power: FloatArray
+    electrical_power: FloatArray
     step_mechanical_J: FloatArray
     step_electrical_J: FloatArray
     step_damping_J: FloatArray
@@ -137,7 +139,7 @@ def cycle_bounds(n_samples: int, sample_period_s: float, period_s: float) -> lis
 
 def ideal_figures(signals: IdealSignals, period_s: float | None) -> PowerFigures:
     """Figures from the exact per-step energies (peaks from the sampled powers)."""
-    n = signals.force.size
+    n = signals.mechanical_power.size
     duration = (n - 1) * signals.sample_period_s
     e_mec = np.asarray(signals.step_mechanical_J)
     e_ele = np.asarray(signals.step_electrical_J)
@@ -155,8 +157,8 @@ def ideal_figures(signals: IdealSignals, period_s: float | None) -> PowerFigures
     bounds = cycle_bounds(n, signals.sample_period_s, period_s)
     if not bounds:
         return base
-    p_mec_t = signals.force * signals.velocity
-    p_ele_t = signals.voltage * signals.current
+    p_mec_t = signals.mechanical_power
+    p_ele_t = signals.electrical_power
     # interval i ends at sample i, so a cycle [a, b] owns intervals a+1 .. b
     cum_ele = np.concatenate([[0.0], np.cumsum(e_ele[1:])])
     cum_in = np.concatenate([[0.0], np.cumsum(e_mec_in[1:])])

@@ -26,9 +26,9 @@ from .efficiency import (
 from .errors import ParameterError, require_positive
 from .measurement import MeasurementChain
 from .params import DaqParams, LoadParams, QuarterCarParams, RoadParams, TransducerParams
-from .quarter_car import build_road_model
+from .quarter_car import QuarterCarPlant, StackLaw, build_road_model, residual_force
 from .road import ProfileRoad, RoadGenerator
-from .stepping import StepFrame, StepSimulator
+from .stepping import StepFrame, StepSimulator, concatenate_frames
 from .transducer import build_force_driven_model
 from .utm import Excitation, ProfileExcitation
 
@@ -83,7 +83,6 @@ def _finish(
     scenario: str,
     sim: StepSimulator,
     frame: StepFrame,
-    stored_start: float,
     daq: DaqParams | None,
     period_s: float | None,
     extra: dict[str, FloatArray],
@@ -95,14 +94,13 @@ def _finish(
     signals.update(extra)
     for name in PORT_SIGNALS:
         signals[name] = frame.output(name)
+    signals['stored_energy'] = frame.stored_energy
     signals['hysteresis_voltage'] = frame.hysteresis_voltage
     signals['terminal_charge'] = frame.terminal_charge
     ideal = IdealSignals(
         sample_period_s=h,
-        force=signals['force'],
-        velocity=signals['velocity'],
-        voltage=signals['voltage'],
-        current=signals['current'],
+        mechanical_power=signals['force'] * signals['velocity'],
+        electrical_power=signals['voltage'] * signals['current'],
         step_mechanical_J=frame.energy[:, 0],
         step_electrical_J=frame.energy[:, 1],
         step_damping_J=frame.energy[:, 2],
@@ -122,7 +120,7 @@ def _finish(
         period_s=period_s,
         ideal=ideal_figures(ideal, period_s),
         measured=measured,
-        energy_balance=energy_balance(ideal, sim.stored_energy() - stored_start),
+        energy_balance=energy_balance(ideal, float(frame.stored_energy[-1] - frame.stored_energy[0])),
     )
     return SimulationResult(
         scenario=scenario,
@@ -169,13 +167,11 @@ def simulate_utm(
     period = getattr(excitation, 'period_s', None)
     if isinstance(excitation, ProfileExcitation):
         period = excitation.period_s
-    stored_start = sim.initial_stored_energy(force[:1])
     frame = sim.advance(force[:, None])
     return _finish(
         'utm',
         sim,
         frame,
-        stored_start,
         daq if daq is not None else DaqParams(sample_rate_hz=sample_rate_hz),
         period,
         {},
@@ -221,7 +217,6 @@ def simulate_road(
     n = _sample_count(duration_s, h)
     road_frame = source.generate(n)
     sim = StepSimulator(build_road_model(car, transducer, load.conductance_s), h, substeps)
-    stored_start = sim.initial_stored_energy(road_frame.height[:1])
     frame = sim.advance(road_frame.height[:, None])
     extra = {
         'road_height': road_frame.height,
@@ -233,10 +228,69 @@ def simulate_road(
         'road',
         sim,
         frame,
-        stored_start,
         daq if daq is not None else DaqParams(sample_rate_hz=sample_rate),
         None,
         extra,
         started,
         {'road': road, 'car': car, 'load': load, 'transducer': transducer},
+    )
+
+
+def simulate_road_split(
+    road: RoadParams | ProfileRoad | None = None,
+    duration_s: float = 60.0,
+    car: QuarterCarParams | None = None,
+    transducer: TransducerParams | None = None,
+    load: LoadParams | None = None,
+    daq: DaqParams | None = None,
+    frame_size: int = 100,
+) -> SimulationResult:
+    """The node bench's coupling, in one process: quarter car and stack split into frames.
+
+    Frame ``k`` of the strut force comes from the quarter car carrying the stack as its
+    announced `StackLaw`, with the stack's residual force of frame ``k - 1``; the stack then
+    integrates frame ``k`` of that force exactly. This is what the ``quarter_car`` and
+    ``transducer`` nodes compute, sample for sample.
+    """
+    started = time.perf_counter()
+    road = road if road is not None else RoadParams()
+    car = car or QuarterCarParams()
+    transducer = transducer or TransducerParams()
+    load = load or LoadParams()
+    if isinstance(road, RoadParams):
+        source: RoadGenerator | ProfileRoad = RoadGenerator(road)
+        sample_rate = road.sample_rate_hz
+    else:
+        source = road.rewound()
+        sample_rate = 1.0 / road.sample_period_s
+    h = 1.0 / sample_rate
+    n = _sample_count(duration_s, h)
+    plant = QuarterCarPlant(car, h, StackLaw.of(transducer))
+    sim = StepSimulator(build_force_driven_model(transducer, load.conductance_s), h)
+    heights, x1, x2, frames = [], [], [], []
+    residual = np.zeros(frame_size)
+    for first in range(0, n, frame_size):
+        count = min(frame_size, n - first)
+        road_frame = source.generate(count)
+        plant_frame = plant.advance(road_frame.height, residual[:count])
+        stack_frame = sim.advance(plant_frame.force[:, None])
+        residual = residual_force(transducer, stack_frame.output('displacement'), stack_frame.state('internal_voltage'))
+        heights.append(road_frame.height)
+        x1.append(plant_frame.unsprung_displacement)
+        x2.append(plant_frame.sprung_displacement)
+        frames.append(stack_frame)
+    extra = {
+        'road_height': np.concatenate(heights),
+        'unsprung_displacement': np.concatenate(x1),
+        'sprung_displacement': np.concatenate(x2),
+    }
+    return _finish(
+        'road',
+        sim,
+        concatenate_frames(frames),
+        daq if daq is not None else DaqParams(sample_rate_hz=sample_rate),
+        None,
+        extra,
+        started,
+        {'road': road, 'car': car, 'load': load, 'transducer': transducer, 'coupling': 'frame-lagged residual'},
     )

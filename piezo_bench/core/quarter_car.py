@@ -102,12 +102,85 @@ def build_road_model(car: QuarterCarParams, stack: TransducerParams, conductance
     )
 
 
+@dataclass(frozen=True)
+class StackLaw:
+    """The stack's mechanical port as its neighbours see it (announced by the transducer).
+
+    ``F = m x'' + b x' + k_oc x + f_r``: mass, damping and open-circuit stiffness, with the
+    residual force ``f_r = T v_t - (T^2 / C) x`` (charge that has left through the leads)
+    sent separately, frame by frame.
+    """
+
+    mass_kg: float
+    damping_n_s_per_m: float
+    stiffness_n_per_m: float
+
+    @classmethod
+    def of(cls, stack: TransducerParams) -> StackLaw:
+        return cls(stack.mass_kg, stack.damping_n_s_per_m, stack.open_circuit_stiffness_n_per_m)
+
+
+def residual_force(stack: TransducerParams, displacement: FloatArray, internal_voltage: FloatArray) -> FloatArray:
+    """``f_r = T v_t - (T^2 / C) x``: the stack's force beyond its open-circuit law [N]."""
+    t, c = stack.coupling_n_per_v, stack.capacitance_f
+    return np.asarray(t * internal_voltage - t**2 / c * displacement, dtype=np.float64)
+
+
+def build_strut_plant_model(car: QuarterCarParams, law: StackLaw) -> CoupledModel:
+    """The quarter car with the stack as its announced mechanical law.
+
+    States ``[x1, x1', x2, x2', x, x']``; known inputs: road height ``x0`` [m] and the
+    stack's residual force ``f_r`` [N] (piecewise linear).
+    """
+    m1, m2 = car.unsprung_mass_kg, car.sprung_mass_kg
+    k1, k2 = car.tyre_stiffness_n_per_m, car.spring_stiffness_n_per_m
+    b1, b2 = car.tyre_damping_n_s_per_m, car.strut_damping_n_s_per_m
+    m, b, k = law.mass_kg, law.damping_n_s_per_m, law.stiffness_n_per_m
+    ns = 6
+    strut = np.array([k2, b2, -k2, -b2, -k2, -b2])  # F (eq. 19)
+    passed_on = np.array([0.0, 0.0, 0.0, 0.0, k, b])  # F_tr = k_oc x + b x' + f_r
+    a = np.zeros((ns, ns))
+    a[0, 1] = 1.0
+    a[1] = (-passed_on + np.array([-k1, -b1, 0, 0, 0, 0])) / m1  # eq. 18
+    a[2, 3] = 1.0
+    a[3] = strut / m2  # eq. 19
+    a[4, 5] = 1.0
+    a[5] = (strut - passed_on) / m  # eq. 3 with the open-circuit law
+    b_in = np.zeros((ns, 3))  # inputs [x0, f_r, v_h (unused)]
+    b_in[1, 0] = k1 / m1
+    b_in[1, 1] = -1.0 / m1
+    b_in[5, 1] = -1.0 / m
+    b_rate = np.zeros((ns, 3))
+    b_rate[1, 0] = b1 / m1
+    system = FohSystem(a=a, b=b_in, b_rate=b_rate)
+    nz = system.n_augmented
+    init = np.zeros((ns, 2))
+    init[0, 0] = init[2, 0] = 1.0
+    return CoupledModel(
+        system=system,
+        state_names=(
+            'unsprung_displacement',
+            'unsprung_velocity',
+            'sprung_displacement',
+            'sprung_velocity',
+            'stack_compression',
+            'stack_velocity',
+        ),
+        known_names=('road_height', 'residual_force'),
+        output_rows={'force': np.concatenate([strut, np.zeros(nz - ns)])},
+        energy_weights=(),
+        charge_row=np.zeros(nz),
+        initial_state_map=init,
+        transducer=TransducerParams(hysteresis=HysteresisParams.disabled()),
+        conductance_s=0.0,
+    )
+
+
 def build_rigid_plant_model(car: QuarterCarParams) -> CoupledModel:
     """The quarter car alone, the stack compression a known input: states ``[x1, x1', x2, x2']``.
 
     Known inputs: road height ``x0`` and stack compression ``x`` [m], both piecewise linear.
-    The stack passes on the strut force (``F_tr = F - m x''``, the 16 g stack's inertia
-    neglected: about 1e-9 of ``F`` on a road).
+    The stack passes on the strut force (its inertia neglected).
     """
     m1, m2 = car.unsprung_mass_kg, car.sprung_mass_kg
     k1, k2 = car.tyre_stiffness_n_per_m, car.spring_stiffness_n_per_m
@@ -129,15 +202,13 @@ def build_rigid_plant_model(car: QuarterCarParams) -> CoupledModel:
     b_rate[3, 1] = -b2 / m2
     system = FohSystem(a=a, b=b_in, b_rate=b_rate)
     nz = system.n_augmented
-    # strut force at a sample without the b2 x' term (added with the sampled stack velocity)
-    spring_part = np.concatenate([strut_states, [0.0, -k2, 0.0], np.zeros(3)])
     init = np.zeros((ns, 2))
     init[0, 0] = init[2, 0] = 1.0
     return CoupledModel(
         system=system,
         state_names=('unsprung_displacement', 'unsprung_velocity', 'sprung_displacement', 'sprung_velocity'),
         known_names=('road_height', 'stack_compression'),
-        output_rows={'strut_force_without_stack_rate': spring_part},
+        output_rows={'force': np.concatenate([strut_states, [0.0, -k2, 0.0], np.zeros(3)])},
         energy_weights=(),
         charge_row=np.zeros(nz),
         initial_state_map=init,
@@ -148,39 +219,37 @@ def build_rigid_plant_model(car: QuarterCarParams) -> CoupledModel:
 
 @dataclass
 class PlantFrame:
-    """Samples of the quarter-car plant: strut force [N] and the car's states [m, m/s]."""
+    """Samples of the quarter-car plant: strut force [N] and the car's displacements [m]."""
 
     force: FloatArray
     unsprung_displacement: FloatArray
     sprung_displacement: FloatArray
-    unsprung_velocity: FloatArray
-    sprung_velocity: FloatArray
 
 
 class QuarterCarPlant:
-    """The quarter car for a split bench: road and stack motion in, strut force out.
+    """The quarter car for a split bench: road and the stack's residual force in, strut force out.
 
-    The stack's compression and velocity are inputs (in the node bench: those of the
-    previous frame, one frame late; the error is of order ``k2 / k`` ~ 2e-4 of the force).
+    With a `StackLaw` the stack is carried as that linear element and only its residual
+    force comes from the transducer (in the node bench one frame late: it is slow, and it
+    reaches the strut force only through ``k2 / k`` ~ 2e-4). Without one the stack is rigid.
     """
 
-    def __init__(self, car: QuarterCarParams, sample_period_s: float, substeps: int = 1) -> None:
+    def __init__(self, car: QuarterCarParams, sample_period_s: float, law: StackLaw | None = None) -> None:
         self.car = car
-        self._sim = StepSimulator(build_rigid_plant_model(car), sample_period_s, substeps)
+        self.law = law
+        model = build_rigid_plant_model(car) if law is None else build_strut_plant_model(car, law)
+        self._sim = StepSimulator(model, sample_period_s)
 
-    def advance(self, road_height: FloatArray, stack_compression: FloatArray, stack_velocity: FloatArray) -> PlantFrame:
-        """Advance over the samples of ``road_height`` with the given stack motion."""
-        known = np.column_stack([road_height, stack_compression])
-        frame = self._sim.advance(known)
-        force = frame.output('strut_force_without_stack_rate') - (
-            self.car.strut_damping_n_s_per_m * np.asarray(stack_velocity, dtype=np.float64)
-        )
+    def advance(self, road_height: FloatArray, residual_force_n: FloatArray | None = None) -> PlantFrame:
+        """Advance over the samples of ``road_height`` (the residual force defaults to 0)."""
+        road = np.asarray(road_height, dtype=np.float64)
+        rigid_or_unset = self.law is None or residual_force_n is None
+        second = np.zeros_like(road) if rigid_or_unset else np.asarray(residual_force_n, dtype=np.float64)
+        frame = self._sim.advance(np.column_stack([road, second]))
         return PlantFrame(
-            force=force,
+            force=frame.output('force'),
             unsprung_displacement=frame.state('unsprung_displacement'),
             sprung_displacement=frame.state('sprung_displacement'),
-            unsprung_velocity=frame.state('unsprung_velocity'),
-            sprung_velocity=frame.state('sprung_velocity'),
         )
 
 

@@ -18,7 +18,7 @@ from .errors import ParameterError
 from .linear import FohSystem, discretise_foh
 from .params import HysteresisParams, TransducerParams
 
-__all__ = ['ENERGY_FLOWS', 'CoupledModel', 'StepFrame', 'StepSimulator']
+__all__ = ['ENERGY_FLOWS', 'CoupledModel', 'StepFrame', 'StepSimulator', 'concatenate_frames']
 
 FloatArray = NDArray[np.float64]
 
@@ -61,7 +61,8 @@ class StepFrame:
 
     ``energy[:, m]`` is the exact integral of flow ``ENERGY_FLOWS[m]`` over the interval that
     ends at each sample [J] (0 for the very first sample of a run); ``dissipated`` is the
-    hysteresis dissipation over that interval [J].
+    hysteresis dissipation over that interval [J]; ``stored_energy`` the energy stored in the
+    stack at each sample [J].
     """
 
     start_index: int
@@ -71,6 +72,7 @@ class StepFrame:
     terminal_charge: FloatArray
     energy: FloatArray
     dissipated: FloatArray
+    stored_energy: FloatArray
     model: CoupledModel = field(repr=False)
 
     def __len__(self) -> int:
@@ -119,6 +121,12 @@ class StepSimulator:
         hyst = model.hysteresis
         self._thresholds = np.array(hyst.thresholds_v, dtype=np.float64)
         self._slopes = np.array(hyst.slopes_f, dtype=np.float64)
+        self._stored_diag = np.zeros(model.system.n_states)
+        if 'internal_voltage' in model.state_names:  # a model of the stack itself
+            p = model.transducer
+            self._stored_diag[model.state_index('stack_compression')] = 0.5 * p.stiffness_n_per_m
+            self._stored_diag[model.state_index('stack_velocity')] = 0.5 * p.mass_kg
+            self._stored_diag[model.state_index('internal_voltage')] = 0.5 * p.capacitance_f
         self._state = np.zeros(model.system.n_states)
         self._hyst_state = np.zeros(2)
         self._play_state = np.zeros(hyst.n_operators)
@@ -131,24 +139,7 @@ class StepSimulator:
 
     def stored_energy(self) -> float:
         """Energy stored in the stack now [J]: kinetic, elastic, capacitor and hysteresis."""
-        return self._stored_energy(self._state, self._play_state)
-
-    def initial_stored_energy(self, first_known: FloatArray) -> float:
-        """Stored energy of the equilibrium a run starting with inputs ``first_known`` begins in."""
-        state = self.model.initial_state_map @ np.asarray(first_known, dtype=np.float64).reshape(-1)
-        return self._stored_energy(state, np.zeros_like(self._play_state))
-
-    def _stored_energy(self, state: FloatArray, play_state: FloatArray) -> float:
-        p = self.model.transducer
-        x = state[self.model.state_index('stack_compression')]
-        xd = state[self.model.state_index('stack_velocity')]
-        vt = state[self.model.state_index('internal_voltage')]
-        return float(
-            0.5 * p.mass_kg * xd**2
-            + 0.5 * p.stiffness_n_per_m * x**2
-            + 0.5 * p.capacitance_f * vt**2
-            + 0.5 * np.sum(self._slopes * play_state**2)
-        )
+        return float(self._stored_diag @ self._state**2 + 0.5 * np.sum(self._slopes * self._play_state**2))
 
     def advance(self, known: FloatArray) -> StepFrame:
         """Consume the known-input samples ``known`` (shape ``(n, n_known)``), return ``n`` samples."""
@@ -168,12 +159,14 @@ class StepSimulator:
         hyst = np.empty((n, 2))
         energy = np.zeros((n, nf))
         dissipated = np.zeros(n)
+        stored = np.zeros(n)
         start = self._next_index
         first = 0
         if self._last_known is None and n > 0:
             self._state[:] = self.model.initial_state_map @ known[0]
             states[0] = self._state
             hyst[0] = self._hyst_state
+            stored[0] = float(self._stored_diag @ self._state**2)
             self._last_known = known[0].copy()
             first = 1
         if n > first:
@@ -192,10 +185,12 @@ class StepSimulator:
                 self.substeps,
                 self.sample_period_s,
                 self._play_state.size > 0,
+                self._stored_diag,
                 states[first:],
                 hyst[first:],
                 energy[first:],
                 dissipated[first:],
+                stored[first:],
             )
             self._last_known = known[-1].copy()
         self._next_index += n
@@ -207,5 +202,21 @@ class StepSimulator:
             terminal_charge=hyst[:, 1].copy(),
             energy=energy,
             dissipated=dissipated,
+            stored_energy=stored,
             model=self.model,
         )
+
+
+def concatenate_frames(frames: list[StepFrame]) -> StepFrame:
+    """Consecutive frames of one simulator as one frame."""
+    return StepFrame(
+        start_index=frames[0].start_index,
+        states=np.concatenate([f.states for f in frames]),
+        known=np.concatenate([f.known for f in frames]),
+        hysteresis_voltage=np.concatenate([f.hysteresis_voltage for f in frames]),
+        terminal_charge=np.concatenate([f.terminal_charge for f in frames]),
+        energy=np.concatenate([f.energy for f in frames]),
+        dissipated=np.concatenate([f.dissipated for f in frames]),
+        stored_energy=np.concatenate([f.stored_energy for f in frames]),
+        model=frames[0].model,
+    )

@@ -1,0 +1,74 @@
+# Quarter car on an ISO 8608 road (paper section 5): every node's parameters, SI units.
+# Floats are written as floats (250.0, not 250): a DOUBLE parameter rejects an integer.
+road_generator:
+  ros__parameters:
+    use_sim_time: true
+    sample_rate_hz: 1000.0
+    frame_size: 100
+    duration_s: 60.0
+    profile_file: ""             # CSV with time_s, road_height_m instead of the noise
+    road:                        # Table 6 (MODEL.md section 7)
+      road_class: C
+      s0_m3: 0.0                 # 0 = the class mean
+      waviness: 2.0
+      speed_m_per_s: 13.888888888888889   # 50 km/h
+      cutoff_cycles_per_m: 0.011
+      seed: 1
+      sample_rate_hz: 1000.0
+
+quarter_car:
+  ros__parameters:
+    use_sim_time: true
+    sample_rate_hz: 1000.0
+    car:                         # Table 7 (MODEL.md section 6)
+      unsprung_mass_kg: 50.0
+      sprung_mass_kg: 450.0
+      tyre_stiffness_n_per_m: 200000.0
+      spring_stiffness_n_per_m: 50000.0
+      tyre_damping_n_s_per_m: 1400.0
+      strut_damping_n_s_per_m: 5000.0
+
+transducer:
+  ros__parameters:
+    use_sim_time: true
+    sample_rate_hz: 1000.0
+    substeps: 1
+    stack:                       # Table 5 (MODEL.md section 1)
+      mass_kg: 0.0158
+      damping_n_s_per_m: 885.6
+      stiffness_n_per_m: 2.596e+8
+      capacitance_f: 3.2e-6
+      coupling_n_per_v: 10.698
+      hysteresis:
+        enabled: true
+        thresholds_v: [0.094, 0.213, 0.584]   # r_j [V]
+        slopes_f: [1.2e-6, 0.8e-6, 2.3e-6]    # w_j [F]
+
+harvester:
+  ros__parameters:
+    use_sim_time: true
+    sample_rate_hz: 1000.0
+    load:
+      resistance_ohm: 51430.0    # lab set: 51430.0, 97780.0, 143800.0
+
+daq:
+  ros__parameters:
+    use_sim_time: true
+    daq:                         # dSpace MicroLabBox (MODEL.md section 4)
+      sample_rate_hz: 1000.0
+      adc_bits: 16
+      adc_range_v: 10.0
+      force_range_n: 25000.0
+      stroke_range_m: 0.002
+      voltage_gain: 1.0
+      shunt_ohm: 100.0
+      sense_gain: 50.0
+      filter_order: 3
+      filter_cutoff_hz: 100.0
+      noise_v: 0.0
+      seed: 0
+
+efficiency_monitor:
+  ros__parameters:
+    use_sim_time: true
+    period_s: 0.0                # stochastic excitation: eta_NP

@@ -1,0 +1,408 @@
+"""The node bench: start every node as its own process, run, watch, collect, stop.
+
+The runner starts the node executables in a private ROS domain (localhost discovery only),
+with the scenario's YAML file and ``-p`` overrides, waits until every node reports that its
+inputs and outputs are matched, gives the source the go signal, and then watches: a node
+that exits, or a frame flow that stops for ``timeout_s``, ends the run with the culprit
+named. The efficiency monitor's final report ends it normally; every node then gets
+SIGINT (the recorder closes its bag) and the runner returns the report.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+__all__ = ['BenchError', 'BenchRunner', 'NodeProcess', 'config_dir', 'node_command']
+
+#: Nodes of each scenario, upstream first (the order names the culprit of a stall).
+PIPELINES: dict[str, tuple[str, ...]] = {
+    'road': ('road_generator', 'quarter_car', 'transducer', 'harvester', 'daq', 'efficiency_monitor'),
+    'utm': ('utm', 'transducer', 'harvester', 'daq', 'efficiency_monitor'),
+}
+SOURCES = {'road': 'road_generator', 'utm': 'utm'}
+#: Frame topics each scenario produces (the recorder's credit waits for all of them).
+FRAME_TOPICS: dict[str, tuple[str, ...]] = {
+    'road': (
+        '/road/height',
+        '/stack/force',
+        '/car/state',
+        '/stack/motion',
+        '/stack/voltage',
+        '/stack/energy',
+        '/load/current',
+        '/daq/measured',
+    ),
+    'utm': ('/stack/force', '/stack/motion', '/stack/voltage', '/stack/energy', '/load/current', '/daq/measured'),
+}
+
+
+class BenchError(RuntimeError):
+    """The run failed: a node died or stalled, or never became ready. The message names it."""
+
+
+def config_dir() -> Path:
+    """The scenario YAML files: the source checkout's ``config/`` or the installed share."""
+    here = Path(__file__).resolve().parents[2] / 'config'
+    if (here / 'road.yaml').is_file():
+        return here
+    installed = Path(sys.prefix) / 'share' / 'piezo_bench' / 'config'
+    if (installed / 'road.yaml').is_file():
+        return installed
+    msg = f'cannot find the scenario files road.yaml/utm.yaml in {here} or {installed}'
+    raise BenchError(msg)
+
+
+def _param_text(value: Any) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(_param_text(v) for v in value) + ']'
+    if isinstance(value, str):
+        return value if value else "''"
+    return str(value)
+
+
+def node_command(name: str, params_file: Path | None, overrides: dict[str, Any]) -> list[str]:
+    """How a node is started here: this interpreter, the node module, its ROS arguments."""
+    cmd = [sys.executable, '-m', f'piezo_bench.nodes.{name}', '--ros-args']
+    if params_file is not None:
+        cmd += ['--params-file', str(params_file)]
+    for key, value in overrides.items():
+        cmd += ['-p', f'{key}:={_param_text(value)}']
+    return cmd
+
+
+@dataclass
+class NodeProcess:
+    """One started node: its process and its log file."""
+
+    name: str
+    command: list[str]
+    log_path: Path
+    process: subprocess.Popen[bytes] | None = None
+    _log: IO[bytes] | None = field(default=None, repr=False)
+    _interrupted: bool = field(default=False, repr=False)
+
+    def start(self, env: dict[str, str]) -> None:
+        self._log = self.log_path.open('wb')
+        self.process = subprocess.Popen(
+            self.command, env=env, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+        )
+
+    @property
+    def pid(self) -> int:
+        assert self.process is not None
+        return self.process.pid
+
+    def exit_code(self) -> int | None:
+        return None if self.process is None else self.process.poll()
+
+    def log_tail(self, lines: int = 6) -> str:
+        try:
+            text = self.log_path.read_text(errors='replace').strip().splitlines()
+        except OSError:
+            return ''
+        useful = [line for line in text if 'RTPS_TRANSPORT_SHM' not in line]
+        return '\n'.join(useful[-lines:])
+
+    def interrupt(self) -> None:
+        """Send SIGINT once (the node shuts down cleanly)."""
+        if self.process is not None and self.process.poll() is None and not self._interrupted:
+            self._interrupted = True
+            with contextlib.suppress(ProcessLookupError):
+                self.process.send_signal(signal.SIGINT)
+
+    def stop(self, grace_s: float = 10.0) -> int | None:
+        """SIGINT (once), then SIGTERM, then SIGKILL: only this process, by its PID."""
+        if self.process is None:
+            return None
+        for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            if self.process.poll() is not None:
+                break
+            if sig == signal.SIGINT:
+                self.interrupt()
+            else:
+                try:
+                    self.process.send_signal(sig)
+                except ProcessLookupError:
+                    break
+            try:
+                self.process.wait(timeout=wait)
+            except subprocess.TimeoutExpired:
+                continue
+        if self._log is not None:
+            self._log.close()
+        return self.process.poll()
+
+
+@dataclass
+class RunOutcome:
+    report: dict[str, Any]
+    run_wall_s: float
+    startup_s: float
+    total_wall_s: float
+    exit_codes: dict[str, int | None]
+    log_dir: Path
+
+
+class BenchRunner:
+    """Runs one scenario on the node bench."""
+
+    def __init__(
+        self,
+        scenario: str,
+        overrides: dict[str, dict[str, Any]],
+        *,
+        bag: Path | None = None,
+        bag_storage: str = 'mcap',
+        config_json: str = '{}',
+        domain_id: int | None = None,
+        log_dir: Path | None = None,
+        timeout_s: float = 10.0,
+        startup_timeout_s: float = 60.0,
+        window: int = 8,
+        progress: Callable[[float], None] | None = None,
+        total_frames: int = 0,
+    ) -> None:
+        if scenario not in PIPELINES:
+            msg = f'unknown scenario {scenario!r}'
+            raise BenchError(msg)
+        self.scenario = scenario
+        self.overrides = overrides
+        self.bag = bag
+        self.bag_storage = bag_storage
+        self.config_json = config_json
+        self.domain_id = domain_id if domain_id is not None else random.randint(1, 100)
+        self.log_dir = log_dir or Path(tempfile.mkdtemp(prefix='piezo_bench_'))
+        self.timeout_s = timeout_s
+        self.startup_timeout_s = startup_timeout_s
+        self.window = window
+        self.progress = progress
+        self.total_frames = total_frames
+        self.nodes: list[NodeProcess] = []
+
+    # ---------------------------------------------------------------------------------------
+    def _node_list(self) -> list[str]:
+        names = list(PIPELINES[self.scenario])
+        if self.bag is not None:
+            names.append('recorder')
+        return names
+
+    def _environment(self) -> dict[str, str]:
+        env = dict(os.environ)
+        env['ROS_DOMAIN_ID'] = str(self.domain_id)
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        env.setdefault('ROS_LOG_DIR', str(self.log_dir / 'ros'))
+        env.setdefault('HOME', str(self.log_dir))
+        env['PYTHONUNBUFFERED'] = '1'
+        env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+        return env
+
+    def _commands(self) -> list[NodeProcess]:
+        params_file = config_dir() / f'{self.scenario}.yaml'
+        sinks = ['efficiency_monitor'] + (['recorder'] if self.bag is not None else [])
+        out = []
+        for name in self._node_list():
+            params: dict[str, Any] = {'use_sim_time': True, 'window': self.window}
+            if name == SOURCES[self.scenario]:
+                params['sinks'] = sinks
+            if name == 'recorder':
+                assert self.bag is not None
+                params.update(
+                    {
+                        'bag_path': str(self.bag),
+                        'storage': self.bag_storage,
+                        'credit_topics': list(FRAME_TOPICS[self.scenario]),
+                    }
+                )
+            params.update(self.overrides.get(name, {}))
+            out.append(NodeProcess(name, node_command(name, params_file, params), self.log_dir / f'{name}.log'))
+        return out
+
+    # ---------------------------------------------------------------------------------------
+    def run(self) -> RunOutcome:
+        """Start, run and stop the bench; raise `BenchError` naming a node that failed."""
+        started = time.monotonic()
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        env = self._environment()
+        self.nodes = self._commands()
+        for node in self.nodes:
+            node.start(env)
+        monitor = _GraphMonitor(self.domain_id, self.config_json)
+        try:
+            self._wait_ready(monitor, started)
+            go = time.monotonic()
+            monitor.start()
+            report = self._watch(monitor)
+            self._wait_recorder(monitor)
+            run_wall = time.monotonic() - go
+        except BaseException:
+            self.stop_all()
+            monitor.close()
+            raise
+        codes = self.stop_all()
+        monitor.close()
+        bad = {name: code for name, code in codes.items() if code not in (0, None)}
+        if bad:
+            name, code = next(iter(bad.items()))
+            msg = f'node {name} exited with status {code} at shutdown:\n{self._node(name).log_tail()}'
+            raise BenchError(msg)
+        return RunOutcome(
+            report=report,
+            run_wall_s=run_wall,
+            startup_s=go - started,
+            total_wall_s=time.monotonic() - started,
+            exit_codes=codes,
+            log_dir=self.log_dir,
+        )
+
+    def _node(self, name: str) -> NodeProcess:
+        return next(n for n in self.nodes if n.name == name)
+
+    def _check_alive(self) -> None:
+        for node in self.nodes:
+            code = node.exit_code()
+            if code is not None:
+                tail = node.log_tail()
+                msg = f'node {node.name} (pid {node.pid}) exited with status {code}' + (f':\n{tail}' if tail else '')
+                raise BenchError(msg)
+
+    def _wait_ready(self, monitor: _GraphMonitor, started: float) -> None:
+        names = [n.name for n in self.nodes]
+        while True:
+            monitor.spin(0.05)
+            self._check_alive()
+            if all(monitor.ready.get(name) for name in names):
+                return
+            if time.monotonic() - started > self.startup_timeout_s:
+                missing = [name for name in names if not monitor.ready.get(name)]
+                msg = f'nodes not ready after {self.startup_timeout_s:.0f} s: {", ".join(missing)}'
+                raise BenchError(msg)
+
+    def _watch(self, monitor: _GraphMonitor) -> dict[str, Any]:
+        names = [n.name for n in self.nodes]
+        last_change = time.monotonic()
+        last_seen: dict[str, int] = {}
+        while monitor.report is None:
+            monitor.spin(0.05)
+            self._check_alive()
+            now = time.monotonic()
+            current = {name: monitor.sequence.get(name, -1) for name in names}
+            if current != last_seen:
+                last_seen = current
+                last_change = now
+                if self.progress is not None and self.total_frames:
+                    done = monitor.sequence.get('efficiency_monitor', -1) + 1
+                    self.progress(done / self.total_frames)
+            elif now - last_change > self.timeout_s:
+                stalled = min(current.values())
+                culprit = next(name for name in names if current[name] == stalled)
+                msg = (
+                    f'node {culprit} stopped consuming frames: no progress for {self.timeout_s:.0f} s '
+                    f'(last frame per node: {", ".join(f"{k} {v}" for k, v in current.items())})'
+                )
+                raise BenchError(msg)
+        if self.progress is not None:
+            self.progress(1.0)
+        return monitor.report
+
+    def _wait_recorder(self, monitor: _GraphMonitor) -> None:
+        if self.bag is None or not self.total_frames:
+            return
+        deadline = time.monotonic() + self.timeout_s
+        while monitor.credit.get('recorder', -1) < self.total_frames - 1:
+            monitor.spin(0.05)
+            self._check_alive()
+            if time.monotonic() > deadline:
+                msg = f'node recorder did not record every frame within {self.timeout_s:.0f} s'
+                raise BenchError(msg)
+
+    def stop_all(self) -> dict[str, int | None]:
+        """SIGINT every node we started (sources first, recorder last) and reap them."""
+        codes: dict[str, int | None] = {}
+        for node in self.nodes:
+            node.interrupt()
+        for node in self.nodes:
+            codes[node.name] = node.stop()
+        return codes
+
+
+class _GraphMonitor:
+    """The runner's own ROS node: heartbeats, credits, the go signal, the final report."""
+
+    def __init__(self, domain_id: int, config_json: str) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import KeyValue
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+        from std_msgs.msg import Bool, String
+
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self._rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('piezo_bench_runner', context=self.context)
+        latched = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        events = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE)
+        self.ready: dict[str, bool] = {}
+        self.sequence: dict[str, int] = {}
+        self.credit: dict[str, int] = {}
+        self.report: dict[str, Any] | None = None
+        self.node.create_subscription(KeyValue, '/bench/heartbeat', self._on_heartbeat, events)
+        self.node.create_subscription(KeyValue, '/bench/credit', self._on_credit, events)
+        self.node.create_subscription(String, '/efficiency/report', self._on_report, latched)
+        self._start_pub = self.node.create_publisher(Bool, '/bench/start', latched)
+        self._config_pub = self.node.create_publisher(String, '/bench/config', latched)
+        self._config_pub.publish(String(data=config_json))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._bool = Bool
+
+    def _on_heartbeat(self, msg: Any) -> None:
+        ready, _, seq = msg.value.partition(' ')
+        self.ready[msg.key] = ready == '1'
+        with contextlib.suppress(ValueError):
+            self.sequence[msg.key] = max(self.sequence.get(msg.key, -1), int(seq))
+
+    def _on_credit(self, msg: Any) -> None:
+        try:
+            value = int(msg.value)
+        except ValueError:
+            return
+        self.credit[msg.key] = max(self.credit.get(msg.key, -1), value)
+        self.sequence[msg.key] = max(self.sequence.get(msg.key, -1), value)
+
+    def _on_report(self, msg: Any) -> None:
+        self.report = json.loads(msg.data)
+
+    def start(self) -> None:
+        self._start_pub.publish(self._bool(data=True))
+
+    def spin(self, timeout_s: float) -> None:
+        self.executor.spin_once(timeout_sec=timeout_s)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)

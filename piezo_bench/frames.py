@@ -1,0 +1,106 @@
+"""Frames: N consecutive samples of named signals, and their encoding in a standard message.
+
+A frame travels as a ``std_msgs/msg/Float64MultiArray`` (the only common_interfaces type
+that carries a float64 block with a self-describing layout):
+
+- ``layout.data_offset = 3`` and ``data[0:3] = [sequence, t0_s, period_s]``: the frame's
+  sequence number, the sim time of its first sample [s] and the sample period [s];
+- ``layout.dim[0]``: ``label`` = the channel names joined by ``,`` (SI units in the
+  names), ``size`` = channels, ``stride`` = channels * samples;
+- ``layout.dim[1]``: ``label = 'sample'``, ``size`` = samples, ``stride`` = samples;
+- ``data[3:]``: the samples, channel-major (all of channel 0, then channel 1, ...).
+
+This module has no ROS imports: `encode_into` and `decode` work on any object with that
+message's attributes (an rclpy message or a message decoded by rosbags).
+"""
+
+from __future__ import annotations
+
+import array
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ['HEADER_LENGTH', 'Frame', 'FrameError', 'decode', 'encode_into']
+
+FloatArray = NDArray[np.float64]
+
+HEADER_LENGTH = 3
+
+
+class FrameError(ValueError):
+    """A message does not hold a well-formed frame."""
+
+
+@dataclass
+class Frame:
+    """``values[c]`` is channel ``channels[c]`` at samples ``t0_s + i * period_s``."""
+
+    sequence: int
+    t0_s: float
+    period_s: float
+    channels: tuple[str, ...]
+    values: FloatArray  # shape (len(channels), n_samples)
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.values.shape[1])
+
+    def channel(self, name: str) -> FloatArray:
+        try:
+            return np.asarray(self.values[self.channels.index(name)])
+        except ValueError:
+            msg = f'frame has no channel {name!r} (channels: {", ".join(self.channels)})'
+            raise FrameError(msg) from None
+
+    def times(self) -> FloatArray:
+        return np.asarray(self.t0_s + np.arange(self.n_samples) * self.period_s, dtype=np.float64)
+
+    @classmethod
+    def of(cls, sequence: int, t0_s: float, period_s: float, **channels: FloatArray) -> Frame:
+        names = tuple(channels)
+        values = np.vstack([np.asarray(channels[name], dtype=np.float64) for name in names])
+        return cls(sequence, t0_s, period_s, names, values)
+
+
+def encode_into(msg: Any, frame: Frame, dimension_type: type) -> Any:
+    """Fill a ``Float64MultiArray`` ``msg`` with ``frame``; ``dimension_type`` is ``MultiArrayDimension``."""
+    n_channels, n_samples = frame.values.shape
+    msg.layout.data_offset = HEADER_LENGTH
+    msg.layout.dim = [
+        dimension_type(label=','.join(frame.channels), size=n_channels, stride=n_channels * n_samples),
+        dimension_type(label='sample', size=n_samples, stride=n_samples),
+    ]
+    block = np.empty(HEADER_LENGTH + n_channels * n_samples)
+    block[0] = frame.sequence
+    block[1] = frame.t0_s
+    block[2] = frame.period_s
+    block[HEADER_LENGTH:] = frame.values.ravel()
+    msg.data = array.array('d', block.tobytes())  # much faster than assigning a numpy array
+    return msg
+
+
+def decode(msg: Any) -> Frame:
+    """The frame held by a ``Float64MultiArray`` ``msg``."""
+    dims = msg.layout.dim
+    if msg.layout.data_offset != HEADER_LENGTH or len(dims) != 2 or dims[1].label != 'sample':
+        msg_text = 'message is not a piezo_bench frame (expected data_offset 3 and dims [channels, sample])'
+        raise FrameError(msg_text)
+    n_channels, n_samples = int(dims[0].size), int(dims[1].size)
+    data = np.asarray(msg.data, dtype=np.float64)
+    if data.size != HEADER_LENGTH + n_channels * n_samples:
+        msg_text = f'frame holds {data.size} values, layout says {HEADER_LENGTH + n_channels * n_samples}'
+        raise FrameError(msg_text)
+    channels = tuple(dims[0].label.split(',')) if n_channels else ()
+    if len(channels) != n_channels:
+        msg_text = f'frame names {len(channels)} channels, layout says {n_channels}'
+        raise FrameError(msg_text)
+    return Frame(
+        sequence=int(data[0]),
+        t0_s=float(data[1]),
+        period_s=float(data[2]),
+        channels=channels,
+        values=data[HEADER_LENGTH:].reshape(n_channels, n_samples).copy(),
+    )

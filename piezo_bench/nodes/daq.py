@@ -1,0 +1,63 @@
+"""daq: the dSpace MicroLabBox emulation. Ideal port signals in, measured signals out."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..core import DaqParams, MeasurementChain
+from ..frames import Frame
+from .plumbing import BenchNode, FrameJoiner, declare_dataclass, run_node
+
+__all__ = ['DaqNode', 'main']
+
+INPUTS = ('/stack/force', '/stack/motion', '/stack/voltage', '/load/current')
+
+
+class DaqNode(BenchNode):
+    """Samples force, stroke, voltage and the shunt's sense voltage (MODEL.md section 4)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('daq', **kwargs)
+        self.params: DaqParams = declare_dataclass(self, DaqParams, 'daq.', {'adc_bits': (2, 32)})
+        self.chain = MeasurementChain(self.params)
+        self.measured_pub = self.frame_publisher('/daq/measured')
+        self.joiner = FrameJoiner(INPUTS, self._on_frames)
+        for topic in INPUTS:
+            self.subscribe_frames(topic, lambda frame, topic=topic: self.joiner.add(topic, frame))
+
+    def _on_frames(self, sequence: int, frames: dict[str, Frame]) -> None:
+        force = frames['/stack/force']
+        if abs(force.period_s * self.params.sample_rate_hz - 1.0) > 1e-9:
+            self.fail(f'frames arrive at {1 / force.period_s} Hz, the DAQ samples at {self.params.sample_rate_hz} Hz')
+        m = self.chain.process(
+            force.channel('force_N'),
+            frames['/stack/motion'].channel('displacement_m'),
+            frames['/stack/voltage'].channel('voltage_V'),
+            frames['/load/current'].channel('current_A'),
+        )
+        for channel, count in m.clipped.items():
+            if count:
+                self.get_logger().warning(f'frame {sequence}: {count} sample(s) of {channel} beyond the ADC range')
+        self.publish_frame(
+            self.measured_pub,
+            Frame.of(
+                sequence,
+                force.t0_s,
+                force.period_s,
+                force_N=m.force,
+                displacement_m=m.displacement,
+                velocity_m_per_s=m.velocity,
+                voltage_V=m.voltage,
+                current_A=m.current,
+                sense_voltage_V=m.sense_voltage,
+            ),
+        )
+        self.last_sequence = sequence
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(DaqNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,166 @@
+"""efficiency_monitor: what MODEL.md section 5 defines, live and as the final report.
+
+Ideal figures from the stack's exact step energies (``/stack/energy``) and the load's power
+(``/load/current``); measured figures from ``/daq/measured`` with Simpson's rule. Live
+running means go out on ``/efficiency`` (diagnostic_msgs); after the source's last frame
+the whole report goes out once, as JSON, on the latched ``/efficiency/report``.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from std_msgs.msg import String, UInt64
+
+from ..core.efficiency import (
+    EfficiencyReport,
+    IdealSignals,
+    MeasuredSignals,
+    energy_balance,
+    ideal_figures,
+    measured_figures,
+)
+from ..frames import Frame
+from .plumbing import BenchNode, FrameJoiner, event_qos, latched_qos, run_node
+
+__all__ = ['EfficiencyMonitorNode', 'main']
+
+IDEAL_CHANNELS = ('mechanical_J', 'electrical_J', 'damping_J', 'hysteresis_J', 'stored_J', 'p_mec_W')
+MEASURED_CHANNELS = ('force_N', 'velocity_m_per_s', 'voltage_V', 'current_A')
+
+
+class EfficiencyMonitorNode(BenchNode):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('efficiency_monitor', **kwargs)
+        period = float(self._declare('period_s', 0.0, 'excitation period, 0 for stochastic runs [s]', (0.0, 1e6)))
+        self.period_s = period if period > 0.0 else None
+        self.use_measured = bool(self._declare('use_measured', True, 'also report figures from /daq/measured'))
+        self.diagnostic_every = int(
+            self._declare('diagnostic_every', 10, 'frames between /efficiency messages', (1, 10**6))
+        )
+        topics = ['/stack/energy', '/load/current'] + (['/daq/measured'] if self.use_measured else [])
+        self.joiner = FrameJoiner(tuple(topics), self._on_frames)
+        for topic in topics:
+            self.subscribe_frames(topic, lambda frame, topic=topic: self.joiner.add(topic, frame))
+        self._chunks: dict[str, list[np.ndarray]] = {
+            name: [] for name in (*IDEAL_CHANNELS, 'power_W', 'energy_J', *(f'm_{c}' for c in MEASURED_CHANNELS))
+        }
+        self._period: float | None = None
+        self._total_frames: int | None = None
+        self._report_sent = False
+        self.credit_pub = self.create_publisher(KeyValue, '/bench/credit', event_qos())
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/efficiency', 10)
+        self.report_pub = self.create_publisher(String, '/efficiency/report', latched_qos())
+        self.create_subscription(UInt64, '/bench/end', self._on_end, latched_qos())
+        self._sums = np.zeros(3)  # ideal E_mec net, E_mec in, E_ele so far
+        self._samples = 0
+        self._t_last = 0.0
+
+    def _on_frames(self, sequence: int, frames: dict[str, Frame]) -> None:
+        energy = frames['/stack/energy']
+        load = frames['/load/current']
+        if self._period is None:
+            self._period = energy.period_s
+        for name in IDEAL_CHANNELS:
+            self._chunks[name].append(energy.channel(name))
+        self._chunks['power_W'].append(load.channel('power_W'))
+        self._chunks['energy_J'].append(load.channel('energy_J'))
+        if self.use_measured:
+            measured = frames['/daq/measured']
+            for name in MEASURED_CHANNELS:
+                self._chunks[f'm_{name}'].append(measured.channel(name))
+        mech = energy.channel('mechanical_J')
+        self._sums += [mech.sum(), np.maximum(mech, 0.0).sum(), energy.channel('electrical_J').sum()]
+        self._samples += energy.n_samples
+        self._t_last = energy.t0_s + (energy.n_samples - 1) * energy.period_s
+        self.last_sequence = sequence
+        self.credit_pub.publish(KeyValue(key=self.get_name(), value=str(sequence)))
+        if sequence % self.diagnostic_every == 0:
+            self._publish_live()
+        self._maybe_finish()
+
+    def _publish_live(self) -> None:
+        elapsed = max(self._t_last, 1e-12)
+        net, mec_in, ele = self._sums / elapsed
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK,
+            name='piezo_bench: efficiency',
+            message=f'eta_NP {100 * ele / mec_in:.3f} %' if mec_in > 0 else 'no mechanical input yet',
+            hardware_id='pe_stack',
+            values=[
+                KeyValue(key='sim_time_s', value=f'{self._t_last:.3f}'),
+                KeyValue(key='P_ele_W', value=f'{ele:.6e}'),
+                KeyValue(key='P_mec_in_W', value=f'{mec_in:.6e}'),
+                KeyValue(key='P_mec_net_W', value=f'{net:.6e}'),
+                KeyValue(key='eta_NP', value=f'{ele / mec_in:.6e}' if mec_in > 0 else 'nan'),
+            ],
+        )
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+    def _on_end(self, msg: UInt64) -> None:
+        self._total_frames = int(msg.data)
+        self._maybe_finish()
+
+    def _maybe_finish(self) -> None:
+        if self._report_sent or self._total_frames is None or self.joiner.next_sequence < self._total_frames:
+            return
+        report = self.build_report()
+        self.report_pub.publish(String(data=json.dumps(_json_safe(report))))
+        self._report_sent = True
+        self._publish_live()
+        self.get_logger().info('final efficiency report published')
+
+    def build_report(self) -> dict[str, Any]:
+        h = float(self._period or 1e-3)
+        data = {name: np.concatenate(chunks) if chunks else np.zeros(0) for name, chunks in self._chunks.items()}
+        ideal = IdealSignals(
+            sample_period_s=h,
+            mechanical_power=data['p_mec_W'],
+            electrical_power=data['power_W'],
+            step_mechanical_J=data['mechanical_J'],
+            step_electrical_J=data['electrical_J'],
+            step_damping_J=data['damping_J'],
+            step_hysteresis_J=data['hysteresis_J'],
+        )
+        measured = None
+        if self.use_measured:
+            measured = measured_figures(
+                MeasuredSignals(
+                    h, data['m_force_N'], data['m_velocity_m_per_s'], data['m_voltage_V'], data['m_current_A']
+                ),
+                self.period_s,
+            )
+        stored = data['stored_J']
+        report = EfficiencyReport(
+            duration_s=(stored.size - 1) * h,
+            samples=int(stored.size),
+            period_s=self.period_s,
+            ideal=ideal_figures(ideal, self.period_s),
+            measured=measured,
+            energy_balance=energy_balance(ideal, float(stored[-1] - stored[0])),
+        ).to_dict()
+        report['harvested_J'] = float(data['energy_J'][-1]) if data['energy_J'].size else 0.0
+        return report
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(EfficiencyMonitorNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

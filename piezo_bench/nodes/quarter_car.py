@@ -1,0 +1,98 @@
+"""quarter_car: the car on the road; road and stack motion in, strut force out.
+
+The car carries the stack as the mechanical port law the transducer announces on
+``/stack/law`` (mass, damping, open-circuit stiffness), and frame ``k`` of the force uses
+the stack's residual force ``T v_t - (T^2/C) x`` of frame ``k - 1``: it is slow, and it
+reaches the strut force only through ``k2 / k`` ~ 2e-4.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from std_msgs.msg import Float64MultiArray
+
+from ..core import QuarterCarParams, QuarterCarPlant, StackLaw
+from ..frames import Frame, decode
+from .plumbing import BenchNode, declare_dataclass, latched_qos, run_node
+
+__all__ = ['QuarterCarNode', 'main']
+
+
+class QuarterCarNode(BenchNode):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('quarter_car', **kwargs)
+        self.params: QuarterCarParams = declare_dataclass(self, QuarterCarParams, 'car.')
+        self.sample_rate_hz = float(self._declare('sample_rate_hz', 1000.0, 'sample rate [Hz]', (1.0, 1e6)))
+        self.plant: QuarterCarPlant | None = None
+        self._road: dict[int, Frame] = {}
+        self._motion: dict[int, Frame] = {}
+        self._next = 0
+        self.force_pub = self.frame_publisher('/stack/force')
+        self.state_pub = self.frame_publisher('/car/state')
+        self.subscribe_frames('/road/height', self._on_road)
+        self.subscribe_frames('/stack/motion', self._on_motion)
+        self.create_subscription(Float64MultiArray, '/stack/law', self._on_law, latched_qos())
+
+    def _on_law(self, msg: Float64MultiArray) -> None:
+        law = decode(msg)
+        announced = StackLaw(
+            float(law.channel('mass_kg')[0]),
+            float(law.channel('damping_n_s_per_m')[0]),
+            float(law.channel('stiffness_n_per_m')[0]),
+        )
+        if self.plant is not None:
+            if announced != self.plant.law:
+                self.fail(f'the stack changed its port law mid-run ({self.plant.law} -> {announced})')
+            return
+        self.plant = QuarterCarPlant(self.params, 1.0 / self.sample_rate_hz, announced)
+        self._advance()
+
+    def _on_road(self, frame: Frame) -> None:
+        if frame.sequence >= self._next:
+            self._road[frame.sequence] = frame
+            self._advance()
+
+    def _on_motion(self, frame: Frame) -> None:
+        if frame.sequence >= self._next - 1:
+            self._motion[frame.sequence] = frame
+            self._advance()
+
+    def _advance(self) -> None:
+        if self.plant is None:
+            return
+        while self._next in self._road and (self._next == 0 or self._next - 1 in self._motion):
+            k = self._next
+            road = self._road.pop(k)
+            n = road.n_samples
+            residual = np.zeros(n) if k == 0 else _fit(self._motion.pop(k - 1).channel('residual_force_N'), n)
+            out = self.plant.advance(road.channel('road_height_m'), residual)
+            self.publish_frame(self.force_pub, Frame.of(k, road.t0_s, road.period_s, force_N=out.force))
+            self.publish_frame(
+                self.state_pub,
+                Frame.of(
+                    k,
+                    road.t0_s,
+                    road.period_s,
+                    unsprung_displacement_m=out.unsprung_displacement,
+                    sprung_displacement_m=out.sprung_displacement,
+                ),
+            )
+            self.last_sequence = k
+            self._next += 1
+
+
+def _fit(samples: np.ndarray, n: int) -> np.ndarray:
+    """The previous frame's samples stand for this frame's (the last frame may be shorter)."""
+    if samples.size >= n:
+        return samples[:n]
+    return np.concatenate([samples, np.full(n - samples.size, samples[-1])])
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(QuarterCarNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

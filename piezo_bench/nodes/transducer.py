@@ -1,0 +1,144 @@
+"""transducer: the PE two-port. Force in; displacement/velocity and voltage out.
+
+The electrical port is closed inside every step with the load's announced port law
+(``/load/law``: ``i_p = G v_p``), so splitting the load into its own node does not change
+the physics; the harvester's current is checked against it frame by frame. Likewise the
+stack announces its own mechanical port law (``/stack/law``: ``m``, ``b``, ``k + T^2/C``)
+for the quarter car, and sends with its motion the slow residual force ``T v_t - (T^2/C) x``
+that the law leaves out.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+
+from ..core import HysteresisParams, StackLaw, StepSimulator, TransducerParams, build_force_driven_model
+from ..core.quarter_car import residual_force
+from ..frames import Frame, encode_into
+from .plumbing import BenchNode, declare_dataclass, latched_qos, run_node
+
+__all__ = ['TransducerNode', 'main']
+
+#: Relative disagreement between the harvester's current and G v_p that stops the run.
+CURRENT_TOLERANCE = 1e-9
+
+
+class TransducerNode(BenchNode):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('transducer', **kwargs)
+        params: TransducerParams = declare_dataclass(self, TransducerParams, 'stack.')
+        if not bool(self._declare('stack.hysteresis.enabled', True, 'use the play-operator element')):
+            params = TransducerParams(**{**params.__dict__, 'hysteresis': HysteresisParams.disabled()})
+        self.params = params
+        self.sample_rate_hz = float(self._declare('sample_rate_hz', 1000.0, 'sample rate [Hz]', (1.0, 1e6)))
+        self.substeps = int(self._declare('substeps', 1, 'exact sub-steps per sample', (1, 1000)))
+        self.sim: StepSimulator | None = None
+        self.conductance_s: float | None = None
+        self._force: dict[int, Frame] = {}
+        self._own_current: dict[int, np.ndarray] = {}
+        self._next = 0
+        self.motion_pub = self.frame_publisher('/stack/motion')
+        self.voltage_pub = self.frame_publisher('/stack/voltage')
+        self.energy_pub = self.frame_publisher('/stack/energy')
+        law = StackLaw.of(self.params)
+        self._law_pub = self.create_publisher(Float64MultiArray, '/stack/law', latched_qos())
+        self._law_pub.publish(
+            encode_into(
+                Float64MultiArray(),
+                Frame.of(
+                    0,
+                    0.0,
+                    0.0,
+                    mass_kg=[law.mass_kg],
+                    damping_n_s_per_m=[law.damping_n_s_per_m],
+                    stiffness_n_per_m=[law.stiffness_n_per_m],
+                ),
+                MultiArrayDimension,
+            )
+        )
+        self.create_subscription(Float64, '/load/law', self._on_law, latched_qos())
+        self.subscribe_frames('/stack/force', self._on_force)
+        self.subscribe_frames('/load/current', self._on_current)
+
+    def _on_law(self, msg: Float64) -> None:
+        g = float(msg.data)
+        if not math.isfinite(g) or g < 0.0:
+            self.fail(f'load port law G = {g!r} S is not a conductance >= 0')
+        if self.conductance_s is not None:
+            if g != self.conductance_s:
+                self.fail(f'the load changed its port law mid-run ({self.conductance_s} -> {g} S)')
+            return
+        self.conductance_s = g
+        model = build_force_driven_model(self.params, g)
+        self.sim = StepSimulator(model, 1.0 / self.sample_rate_hz, self.substeps)
+        self._advance()
+
+    def _on_force(self, frame: Frame) -> None:
+        if frame.sequence >= self._next:
+            self._force[frame.sequence] = frame
+            self._advance()
+
+    def _advance(self) -> None:
+        if self.sim is None:
+            return
+        while self._next in self._force:
+            k = self._next
+            force_frame = self._force.pop(k)
+            if abs(force_frame.period_s * self.sample_rate_hz - 1.0) > 1e-9:
+                self.fail(f'force frame {k} has period {force_frame.period_s} s, expected {1 / self.sample_rate_hz}')
+            force = force_frame.channel('force_N')
+            out = self.sim.advance(force[:, None])
+            velocity = out.output('velocity')
+            voltage = out.output('voltage')
+            t0, h = force_frame.t0_s, force_frame.period_s
+            displacement = out.output('displacement')
+            self.publish_frame(
+                self.motion_pub,
+                Frame.of(
+                    k,
+                    t0,
+                    h,
+                    displacement_m=displacement,
+                    velocity_m_per_s=velocity,
+                    residual_force_N=residual_force(self.params, displacement, out.state('internal_voltage')),
+                ),
+            )
+            self.publish_frame(self.voltage_pub, Frame.of(k, t0, h, voltage_V=voltage))
+            self.publish_frame(
+                self.energy_pub,
+                Frame.of(
+                    k,
+                    t0,
+                    h,
+                    mechanical_J=out.energy[:, 0],
+                    electrical_J=out.energy[:, 1],
+                    damping_J=out.energy[:, 2],
+                    hysteresis_J=out.dissipated,
+                    stored_J=out.stored_energy,
+                    p_mec_W=force * velocity,
+                ),
+            )
+            self._own_current[k] = out.output('current')
+            self.last_sequence = k
+            self._next += 1
+
+    def _on_current(self, frame: Frame) -> None:
+        own = self._own_current.pop(frame.sequence, None)
+        if own is None:
+            return
+        theirs = frame.channel('current_A')
+        scale = max(float(np.max(np.abs(own))), 1e-15)
+        if own.shape != theirs.shape or float(np.max(np.abs(own - theirs))) > CURRENT_TOLERANCE * scale:
+            self.fail(f'load current of frame {frame.sequence} disagrees with its announced port law')
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(TransducerNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
