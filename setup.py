@@ -15,10 +15,9 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
-        (f'share/{PACKAGE}/config', glob('config/*.yaml')),
+        (f'share/{PACKAGE}/config', glob('config/*.yaml') + glob('config/*.xml')),
         (f'share/{PACKAGE}/launch', glob('launch/*.py')),
     ],
-    package_data={PACKAGE: ['config/*.yaml']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='piezo_bench developers',

@@ -11,19 +11,22 @@ that carries a float64 block with a self-describing layout):
 - ``data[3:]``: the samples, channel-major (all of channel 0, then channel 1, ...).
 
 This module has no ROS imports: `encode_into` and `decode` work on any object with that
-message's attributes (an rclpy message or a message decoded by rosbags).
+message's attributes (an rclpy message or a message decoded by rosbags); `encode_cdr` and
+`decode_cdr` write and read the serialized message (CDR, little endian) directly, which
+spares the nodes and the recorder the Python message objects.
 """
 
 from __future__ import annotations
 
 import array
+import struct
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['HEADER_LENGTH', 'Frame', 'FrameError', 'decode', 'encode_into']
+__all__ = ['HEADER_LENGTH', 'Frame', 'FrameError', 'decode', 'decode_cdr', 'encode_cdr', 'encode_into']
 
 FloatArray = NDArray[np.float64]
 
@@ -103,4 +106,86 @@ def decode(msg: Any) -> Frame:
         period_s=float(data[2]),
         channels=channels,
         values=data[HEADER_LENGTH:].reshape(n_channels, n_samples).copy(),
+    )
+
+
+_CDR_HEADER = b'\x00\x01\x00\x00'  # CDR, little endian
+
+
+def _pad(offset: int, alignment: int) -> int:
+    return (-offset) % alignment
+
+
+def encode_cdr(frame: Frame) -> bytes:
+    """The serialized ``std_msgs/msg/Float64MultiArray`` of ``frame`` (as rclpy would make it)."""
+    n_channels, n_samples = frame.values.shape
+    parts = [struct.pack('<I', 2)]
+    offset = 4  # alignment counts from the end of the encapsulation header
+    for label, size, stride in (
+        (','.join(frame.channels), n_channels, n_channels * n_samples),
+        ('sample', n_samples, n_samples),
+    ):
+        text = label.encode() + b'\x00'
+        chunk = struct.pack('<I', len(text)) + text
+        chunk += b'\x00' * _pad(offset + len(chunk), 4)
+        chunk += struct.pack('<II', size, stride)
+        parts.append(chunk)
+        offset += len(chunk)
+    count = HEADER_LENGTH + n_channels * n_samples
+    tail = struct.pack('<II', HEADER_LENGTH, count)
+    offset += len(tail)
+    parts.append(tail + b'\x00' * _pad(offset, 8))
+    block = np.empty(count)
+    block[0] = frame.sequence
+    block[1] = frame.t0_s
+    block[2] = frame.period_s
+    block[HEADER_LENGTH:] = frame.values.ravel()
+    parts.append(block.astype('<f8').tobytes())
+    return _CDR_HEADER + b''.join(parts)
+
+
+def decode_cdr(raw: bytes | memoryview) -> Frame:
+    """The frame in a serialized ``std_msgs/msg/Float64MultiArray``."""
+    data = memoryview(raw)
+    if len(data) < 8 or bytes(data[:2]) != b'\x00\x01':
+        msg = 'not a little-endian CDR message'
+        raise FrameError(msg)
+    body = data[4:]
+    try:
+        (n_dims,) = struct.unpack_from('<I', body, 0)
+        offset = 4
+        dims = []
+        for _ in range(n_dims):
+            (length,) = struct.unpack_from('<I', body, offset)
+            offset += 4
+            label = bytes(body[offset : offset + length - 1]).decode()
+            offset += length
+            offset += _pad(offset, 4)
+            size, stride = struct.unpack_from('<II', body, offset)
+            offset += 8
+            dims.append((label, size, stride))
+        data_offset, count = struct.unpack_from('<II', body, offset)
+        offset += 8
+        offset += _pad(offset, 8)
+    except (struct.error, UnicodeDecodeError) as exc:
+        msg = f'malformed frame message ({exc})'
+        raise FrameError(msg) from None
+    if data_offset != HEADER_LENGTH or len(dims) != 2 or dims[1][0] != 'sample':
+        msg = 'message is not a piezo_bench frame (expected data_offset 3 and dims [channels, sample])'
+        raise FrameError(msg)
+    n_channels, n_samples = dims[0][1], dims[1][1]
+    if count != HEADER_LENGTH + n_channels * n_samples or len(body) < offset + 8 * count:
+        msg = f'frame holds {count} values, layout says {HEADER_LENGTH + n_channels * n_samples}'
+        raise FrameError(msg)
+    values = np.frombuffer(body, dtype='<f8', count=count, offset=offset).astype(np.float64)
+    channels = tuple(dims[0][0].split(',')) if n_channels else ()
+    if len(channels) != n_channels:
+        msg = f'frame names {len(channels)} channels, layout says {n_channels}'
+        raise FrameError(msg)
+    return Frame(
+        sequence=int(values[0]),
+        t0_s=float(values[1]),
+        period_s=float(values[2]),
+        channels=channels,
+        values=values[HEADER_LENGTH:].reshape(n_channels, n_samples),
     )

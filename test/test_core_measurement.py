@@ -86,3 +86,10 @@ def test_simpson_is_exact_for_cubics() -> None:
     t = np.linspace(0.0, 2.0, 201)
     y = 3 * t**3 - t**2 + 2
     assert simpson_integral(y, t[1] - t[0]) == pytest.approx(3 * 4 - 8 / 3 + 4, rel=1e-12)
+
+
+@pytest.mark.parametrize('n', [2, 3, 4, 5, 10, 11, 1001, 1000])
+def test_simpson_matches_scipy_for_odd_and_even_sample_counts(n: int) -> None:
+    scipy_integrate = pytest.importorskip('scipy.integrate')
+    y = np.random.default_rng(n).normal(size=n)
+    assert simpson_integral(y, 0.01) == pytest.approx(float(scipy_integrate.simpson(y, dx=0.01)), rel=1e-12, abs=1e-15)

@@ -210,6 +210,9 @@ class BenchRunner:
         env.setdefault('HOME', str(self.log_dir))
         env['PYTHONUNBUFFERED'] = '1'
         env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+        profile = config_dir() / 'fastdds_bench.xml'
+        if profile.is_file():
+            env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(profile))
         return env
 
     def _commands(self) -> list[NodeProcess]:
@@ -242,7 +245,7 @@ class BenchRunner:
         self.nodes = self._commands()
         for node in self.nodes:
             node.start(env)
-        monitor = _GraphMonitor(self.domain_id, self.config_json)
+        monitor = _GraphMonitor(self.domain_id, self.config_json, env.get('FASTRTPS_DEFAULT_PROFILES_FILE'))
         try:
             self._wait_ready(monitor, started)
             go = time.monotonic()
@@ -344,7 +347,7 @@ class BenchRunner:
 class _GraphMonitor:
     """The runner's own ROS node: heartbeats, credits, the go signal, the final report."""
 
-    def __init__(self, domain_id: int, config_json: str) -> None:
+    def __init__(self, domain_id: int, config_json: str, fastdds_profile: str | None) -> None:
         import rclpy
         from diagnostic_msgs.msg import KeyValue
         from rclpy.context import Context
@@ -354,6 +357,8 @@ class _GraphMonitor:
         from std_msgs.msg import Bool, String
 
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        if fastdds_profile:
+            os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', fastdds_profile)
         self._rclpy = rclpy
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)

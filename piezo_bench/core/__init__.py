@@ -46,7 +46,7 @@ _EXPORTS: dict[str, str] = {
     'iso8608_psd': 'road',
     'quantise': 'measurement',
     'rigid_stack_transfer': 'quarter_car',
-    'simpson_integral': 'measurement',
+    'simpson_integral': 'integrate',
     'simulate_road': 'engine',
     'simulate_road_split': 'engine',
     'StackLaw': 'quarter_car',
@@ -82,7 +82,8 @@ if TYPE_CHECKING:
     )
     from .errors import ParameterError
     from .harvester import HarvestFrame, ResistiveLoad
-    from .measurement import MeasuredFrame, MeasurementChain, quantise, simpson_integral
+    from .integrate import simpson_integral
+    from .measurement import MeasuredFrame, MeasurementChain, quantise
     from .params import (
         LAB_LOADS_OHM,
         ROAD_CLASS_S0_M3,

@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .measurement import simpson_integral
+from .integrate import simpson_integral
 
 __all__ = [
     'EfficiencyReport',

@@ -244,14 +244,19 @@ def simulate_road_split(
     load: LoadParams | None = None,
     daq: DaqParams | None = None,
     frame_size: int = 100,
+    residual_lag_frames: int = 2,
 ) -> SimulationResult:
     """The node bench's coupling, in one process: quarter car and stack split into frames.
 
     Frame ``k`` of the strut force comes from the quarter car carrying the stack as its
-    announced `StackLaw`, with the stack's residual force of frame ``k - 1``; the stack then
-    integrates frame ``k`` of that force exactly. This is what the ``quarter_car`` and
-    ``transducer`` nodes compute, sample for sample.
+    announced `StackLaw`, with the stack's residual force of frame ``k - residual_lag_frames``
+    (each sample delayed by that many frames); the stack then integrates frame ``k`` of that
+    force exactly. This is what the ``quarter_car`` and ``transducer`` nodes compute, sample
+    for sample.
     """
+    if not isinstance(residual_lag_frames, int) or residual_lag_frames < 1:
+        msg = f'residual_lag_frames must be an integer >= 1, got {residual_lag_frames!r}'
+        raise ParameterError(msg)
     started = time.perf_counter()
     road = road if road is not None else RoadParams()
     car = car or QuarterCarParams()

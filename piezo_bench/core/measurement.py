@@ -20,10 +20,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.integrate
 import scipy.signal
 from numpy.typing import NDArray
 
+from .integrate import simpson_integral
 from .params import DaqParams
 
 __all__ = ['MeasuredFrame', 'MeasurementChain', 'quantise', 'simpson_integral']
@@ -40,14 +40,6 @@ def quantise(volts: FloatArray, params: DaqParams) -> tuple[FloatArray, int]:
     codes = np.round(np.asarray(volts, dtype=np.float64) / lsb)
     clipped = int(np.count_nonzero((codes < -half) | (codes > half - 1)))
     return np.clip(codes, -half, half - 1) * lsb, clipped
-
-
-def simpson_integral(values: FloatArray, sample_period_s: float) -> float:
-    """Composite Simpson's rule over equally spaced samples (the paper's energy integrals)."""
-    y = np.asarray(values, dtype=np.float64)
-    if y.size < 2:
-        return 0.0
-    return float(scipy.integrate.simpson(y, dx=sample_period_s))
 
 
 @dataclass

@@ -20,8 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-import scipy.optimize
 import scipy.signal
 from numpy.typing import NDArray
 
@@ -78,6 +76,8 @@ def _time_psd(params: RoadParams, f_hz: FloatArray) -> FloatArray:
 def _fit_sections(params: RoadParams, target: FloatArray, f_hz: FloatArray, f_lo: float, f_hi: float) -> list[_Section]:
     """Non-negative sum of first-order spectra ``2 sigma_i^2 / (omega^2 + omega_i^2)`` fitted to
     ``target`` in relative least squares, corners log-spaced over ``[f_lo, f_hi]``."""
+    import scipy.optimize  # only roads with w != 2 need it
+
     count = max(8, int(6 * np.log10(f_hi / f_lo)))
     corners = 2.0 * np.pi * np.geomspace(f_lo, f_hi, count)
     basis = 2.0 / ((2.0 * np.pi * f_hz[:, None]) ** 2 + corners[None, :] ** 2) / target[:, None]
@@ -110,6 +110,8 @@ def _discretise_section(section: _Section, omega_c: float, h: float, integrated:
             noise_cholesky=np.array([[np.sqrt(var), 0.0], [0.0, 0.0]]),
             stationary_cholesky=np.array([[np.sqrt(stationary), 0.0], [0.0, 0.0]]),
         )
+    import scipy.linalg  # only roads with w > 2 need it
+
     a = np.array([[-section.corner_rad_s, 0.0], [1.0, -omega_c]])
     g = np.array([[section.sigma], [0.0]])
     phi = scipy.linalg.expm(a * h)

@@ -22,6 +22,7 @@ class DaqNode(BenchNode):
         self.chain = MeasurementChain(self.params)
         self.measured_pub = self.frame_publisher('/daq/measured')
         self.joiner = FrameJoiner(INPUTS, self._on_frames)
+        self._clipping_reported: set[str] = set()
         for topic in INPUTS:
             self.subscribe_frames(topic, lambda frame, topic=topic: self.joiner.add(topic, frame))
 
@@ -36,8 +37,12 @@ class DaqNode(BenchNode):
             frames['/load/current'].channel('current_A'),
         )
         for channel, count in m.clipped.items():
-            if count:
-                self.get_logger().warning(f'frame {sequence}: {count} sample(s) of {channel} beyond the ADC range')
+            if count and channel not in self._clipping_reported:
+                self._clipping_reported.add(channel)
+                self.get_logger().warning(
+                    f'{channel} channel beyond the ADC range of +-{self.params.adc_range_v} V from frame {sequence} on '
+                    '(saturated samples are counted; the total is logged at shutdown)'
+                )
         self.publish_frame(
             self.measured_pub,
             Frame.of(
@@ -53,6 +58,11 @@ class DaqNode(BenchNode):
             ),
         )
         self.last_sequence = sequence
+
+    def close(self) -> None:
+        clipped = {name: count for name, count in self.chain.clipped_total.items() if count}
+        if clipped:
+            self.get_logger().warning(f'saturated ADC samples per channel: {clipped}')
 
 
 def main(args: list[str] | None = None) -> int:

@@ -12,6 +12,7 @@ import math
 import os
 import signal
 import sys
+import time
 import types
 import typing
 from collections.abc import Callable
@@ -26,10 +27,10 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 
 from ..core import ParameterError
-from ..frames import Frame, decode, encode_into
+from ..frames import Frame, decode_cdr, encode_cdr
 
 __all__ = [
     'TOPICS',
@@ -229,10 +230,11 @@ class BenchNode(Node):
         self.last_sequence = -1
         self._inputs: list[Any] = []
         self._outputs: list[Any] = []
-        self._frame_msg = Float64MultiArray
         self._heartbeat_pub = self.create_publisher(KeyValue, '/bench/heartbeat', event_qos())
         self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
-        self._heartbeat_timer = self.create_timer(self.heartbeat_s, self._beat, clock=self._wall_clock)
+        self._ready_seen = False
+        self._last_beat = -1e9
+        self._heartbeat_timer = self.create_timer(min(0.02, self.heartbeat_s), self._beat, clock=self._wall_clock)
 
     def _declare(self, name: str, default: Any, description: str, bounds: tuple[float, float] | None = None) -> Any:
         descriptor = ParameterDescriptor(description=description, read_only=True)
@@ -253,13 +255,14 @@ class BenchNode(Node):
         return pub
 
     def publish_frame(self, publisher: Any, frame: Frame) -> None:
-        publisher.publish(encode_into(Float64MultiArray(), frame, MultiArrayDimension))
+        # serialized directly: a third less CPU per message than building the Python message
+        publisher.publish(encode_cdr(frame))
 
     def subscribe_frames(self, topic: str, callback: Callable[[Frame], None]) -> Any:
-        def on_message(msg: Float64MultiArray) -> None:
-            callback(decode(msg))
+        def on_message(raw: bytes) -> None:
+            callback(decode_cdr(raw))
 
-        sub = self.create_subscription(Float64MultiArray, topic, on_message, frame_qos(self.window))
+        sub = self.create_subscription(Float64MultiArray, topic, on_message, frame_qos(self.window), raw=True)
         self._inputs.append(sub)
         return sub
 
@@ -270,7 +273,15 @@ class BenchNode(Node):
         return all(s.get_publisher_count() > 0 for s in self._inputs)
 
     def _beat(self) -> None:
-        self._heartbeat_pub.publish(KeyValue(key=self.get_name(), value=f'{int(self.ready)} {self.last_sequence}'))
+        # every 20 ms while matching (the runner starts as soon as all are ready), then every
+        # heartbeat_s (a timer created in a callback is not seen by the EventsExecutor)
+        now = time.monotonic()
+        ready = self._ready_seen or self.ready
+        if ready and now - self._last_beat < self.heartbeat_s:
+            return
+        self._ready_seen = ready
+        self._last_beat = now
+        self._heartbeat_pub.publish(KeyValue(key=self.get_name(), value=f'{int(ready)} {self.last_sequence}'))
 
     def fail(self, message: str, code: int = 1) -> None:
         """Stop the node with ``message`` on stderr and a non-zero exit status."""
@@ -302,8 +313,17 @@ def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -
         signal.signal(sig, request_stop)
     node: BenchNode | None = None
     code = 0
+    profile_dir = os.environ.get('PIEZO_BENCH_PROFILE')  # developers: cProfile every node
+    profiler = None
+    if profile_dir:
+        import cProfile
+
+        profiler = cProfile.Profile()
+        profiler.enable()
+    node_name = 'node'
     try:
         node = factory()
+        node_name = node.get_name()
         executor = _executor()
         executor.add_node(node)
         while not stop and rclpy.ok():
@@ -324,6 +344,9 @@ def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -
                 code = code or node.exit_code
                 node.destroy_node()
         rclpy.try_shutdown()
+        if profiler is not None and profile_dir:
+            profiler.disable()
+            profiler.dump_stats(os.path.join(profile_dir, f'{node_name}.prof'))
     return code
 
 

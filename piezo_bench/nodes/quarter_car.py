@@ -2,8 +2,10 @@
 
 The car carries the stack as the mechanical port law the transducer announces on
 ``/stack/law`` (mass, damping, open-circuit stiffness), and frame ``k`` of the force uses
-the stack's residual force ``T v_t - (T^2/C) x`` of frame ``k - 1``: it is slow, and it
-reaches the strut force only through ``k2 / k`` ~ 2e-4.
+the stack's residual force ``T v_t - (T^2/C) x`` of frame ``k - residual_lag_frames``: it is
+slow, and it reaches the strut force only through ``k2 / k`` ~ 2e-4. The default lag of two
+frames lets this node compute frame ``k + 1`` while the transducer works on frame ``k``; it
+changes the run's figures by less than 1e-6 (see ``simulate_road_split``).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ class QuarterCarNode(BenchNode):
         super().__init__('quarter_car', **kwargs)
         self.params: QuarterCarParams = declare_dataclass(self, QuarterCarParams, 'car.')
         self.sample_rate_hz = float(self._declare('sample_rate_hz', 1000.0, 'sample rate [Hz]', (1.0, 1e6)))
+        self.lag = int(self._declare('residual_lag_frames', 2, 'frames the residual force arrives late', (1, 100)))
         self.plant: QuarterCarPlant | None = None
         self._road: dict[int, Frame] = {}
         self._motion: dict[int, Frame] = {}
@@ -55,30 +58,33 @@ class QuarterCarNode(BenchNode):
             self._advance()
 
     def _on_motion(self, frame: Frame) -> None:
-        if frame.sequence >= self._next - 1:
+        if frame.sequence >= self._next - self.lag:
             self._motion[frame.sequence] = frame
             self._advance()
 
     def _advance(self) -> None:
         if self.plant is None:
             return
-        while self._next in self._road and (self._next == 0 or self._next - 1 in self._motion):
+        while self._next in self._road and (self._next < self.lag or self._next - self.lag in self._motion):
             k = self._next
             road = self._road.pop(k)
             n = road.n_samples
-            residual = np.zeros(n) if k == 0 else _fit(self._motion.pop(k - 1).channel('residual_force_N'), n)
+            residual = (
+                np.zeros(n) if k < self.lag else _fit(self._motion.pop(k - self.lag).channel('residual_force_N'), n)
+            )
             out = self.plant.advance(road.channel('road_height_m'), residual)
             self.publish_frame(self.force_pub, Frame.of(k, road.t0_s, road.period_s, force_N=out.force))
-            self.publish_frame(
-                self.state_pub,
-                Frame.of(
-                    k,
-                    road.t0_s,
-                    road.period_s,
-                    unsprung_displacement_m=out.unsprung_displacement,
-                    sprung_displacement_m=out.sprung_displacement,
-                ),
-            )
+            if self.state_pub.get_subscription_count() > 0:  # only the recorder reads it
+                self.publish_frame(
+                    self.state_pub,
+                    Frame.of(
+                        k,
+                        road.t0_s,
+                        road.period_s,
+                        unsprung_displacement_m=out.unsprung_displacement,
+                        sprung_displacement_m=out.sprung_displacement,
+                    ),
+                )
             self.last_sequence = k
             self._next += 1
 

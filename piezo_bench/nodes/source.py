@@ -3,8 +3,10 @@
 A source emits frame ``k`` only while it holds credit: ``k <= min(done of each sink) +
 window``, where the sinks (the efficiency monitor, the recorder) report each frame they have
 finished on ``/bench/credit``. It starts on the runner's ``/bench/start`` (or by itself
-with ``autostart``, once its outputs are matched), publishes ``/clock`` at the first sample
-of every frame, and the number of frames on ``/bench/end`` after the last one.
+with ``autostart``, once its inputs are matched), publishes ``/clock`` at the first sample
+of a frame, at most every ``clock_period_s`` of wall time (each reader of ``/clock`` costs
+the publisher; no model reads the clock, frames carry their own time), and the number of
+frames on ``/bench/end`` after the last one.
 """
 
 from __future__ import annotations
@@ -35,7 +37,11 @@ class FrameSource(BenchNode):
         self.sample_rate_hz = float(self._declare('sample_rate_hz', 1000.0, 'sample rate [Hz]', (1.0, 1e6)))
         self.duration_s = float(self._declare('duration_s', 60.0, 'length of the run [s]', (1e-3, 1e7)))
         self.real_time = bool(self._declare('real_time', False, 'pace frames to the wall clock'))
-        self.autostart = bool(self._declare('autostart', False, 'start without the runner once outputs match'))
+        self.autostart = bool(self._declare('autostart', False, 'start without the runner once inputs match'))
+        self.clock_period_s = float(
+            self._declare('clock_period_s', 0.02, 'least wall time between /clock messages [s]', (0.0, 10.0))
+        )
+        self._last_clock_wall = -1e9
         sinks = self._declare('sinks', ['efficiency_monitor'], 'nodes whose credit gates the source')
         self.sinks = [str(s) for s in sinks if str(s)]
         self.sample_period_s = 1.0 / self.sample_rate_hz
@@ -103,7 +109,10 @@ class FrameSource(BenchNode):
             first = self._next * self.frame_size
             n = min(self.frame_size, self.total_samples - first)
             frame = self.produce(self._next, first, n)
-            self._publish_clock(frame.t0_s)
+            now = time.monotonic()
+            if now - self._last_clock_wall >= self.clock_period_s or self._next == self.total_frames - 1:
+                self._last_clock_wall = now
+                self._publish_clock(frame.t0_s)
             self.publish_frame(self.output, frame)
             self.last_sequence = self._next
             self._next += 1

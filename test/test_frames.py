@@ -1,0 +1,48 @@
+"""The frame encoding: our CDR writer/reader against rclpy's serializer (decoded, not raw bytes)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from piezo_bench.frames import Frame, FrameError, decode, decode_cdr, encode_cdr, encode_into
+
+rclpy_serialization = pytest.importorskip('rclpy.serialization')
+std_msgs = pytest.importorskip('std_msgs.msg')
+
+CASES = [(('force_N',), 100), (('a_m', 'bb', 'ccc_x'), 37), (('x',), 1), (('road_height_m', 'road_rate_m_per_s'), 64)]
+
+
+@pytest.mark.parametrize(('channels', 'n'), CASES)
+def test_our_cdr_round_trips_through_rclpy(channels: tuple[str, ...], n: int) -> None:
+    frame = Frame(5, 1.25, 1e-3, channels, np.random.default_rng(1).normal(size=(len(channels), n)))
+    # ours -> rclpy's deserializer
+    msg = rclpy_serialization.deserialize_message(encode_cdr(frame), std_msgs.Float64MultiArray)
+    back = decode(msg)
+    assert back.channels == channels
+    assert (back.sequence, back.t0_s, back.period_s) == (5, 1.25, 1e-3)
+    np.testing.assert_array_equal(back.values, frame.values)
+    # rclpy's serializer -> ours
+    raw = rclpy_serialization.serialize_message(
+        encode_into(std_msgs.Float64MultiArray(), frame, std_msgs.MultiArrayDimension)
+    )
+    again = decode_cdr(raw)
+    assert again.channels == channels
+    np.testing.assert_array_equal(again.values, frame.values)
+
+
+def test_foreign_messages_are_refused() -> None:
+    msg = std_msgs.Float64MultiArray(data=[1.0, 2.0])
+    with pytest.raises(FrameError, match='not a piezo_bench frame'):
+        decode(msg)
+    with pytest.raises(FrameError, match='not a piezo_bench frame'):
+        decode_cdr(rclpy_serialization.serialize_message(msg))
+    with pytest.raises(FrameError):
+        decode_cdr(b'\x00\x01\x00\x00\x02')
+
+
+def test_frame_accessors() -> None:
+    frame = Frame.of(3, 0.3, 1e-3, force_N=np.arange(4.0), voltage_V=np.ones(4))
+    np.testing.assert_allclose(frame.times(), 0.3 + 1e-3 * np.arange(4))
+    with pytest.raises(FrameError, match='no channel'):
+        frame.channel('current_A')
