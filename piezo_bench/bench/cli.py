@@ -146,6 +146,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print('piezo-bench: interrupted', file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into a program that stopped reading
+        sys.stderr.close()
+        return 0
     parser.error(f'unknown command {args.command!r}')
     return 2
 

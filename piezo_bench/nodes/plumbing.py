@@ -33,6 +33,7 @@ from ..core import ParameterError
 from ..frames import Frame, decode_cdr, encode_cdr
 
 __all__ = [
+    'FRAME_TOPICS',
     'TOPICS',
     'BenchNode',
     'NodeStartupError',
@@ -88,7 +89,10 @@ TOPICS: dict[str, tuple[str, tuple[str, ...], str]] = {
     '/clock': ('rosgraph_msgs/msg/Clock', (), 'sim time, from the source'),
 }
 
-FRAME_TOPICS = tuple(name for name, (kind, _, _) in TOPICS.items() if kind.endswith('Float64MultiArray'))
+#: Topics that carry a frame for every sequence number (``/stack/law`` is one latched sample).
+FRAME_TOPICS = tuple(
+    name for name, (kind, _, _) in TOPICS.items() if kind.endswith('Float64MultiArray') and name != '/stack/law'
+)
 
 
 def frame_qos(window: int) -> QoSProfile:

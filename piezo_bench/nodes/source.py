@@ -53,6 +53,7 @@ class FrameSource(BenchNode):
         self._credit = dict.fromkeys(self.sinks, -1)
         self._next = 0
         self._started = False
+        self._end_sent = False
         self._start_wall = 0.0
         self._clock_pub = self.create_publisher(Clock, '/clock', 10)
         self._end_pub = self.create_publisher(UInt64, '/bench/end', latched_qos())
@@ -116,7 +117,8 @@ class FrameSource(BenchNode):
             self.publish_frame(self.output, frame)
             self.last_sequence = self._next
             self._next += 1
-        if self._next >= self.total_frames:
+        if self._next >= self.total_frames and not self._end_sent:
+            self._end_sent = True
             self._end_pub.publish(UInt64(data=self.total_frames))
             if self._pace_timer is not None:
                 self._pace_timer.cancel()

@@ -1,0 +1,206 @@
+"""Bag I/O, in one place: a rosbag2 writer that never loses what it has closed, and a reader.
+
+`SplitBagWriter` writes a rosbag2 bag (version 9, MCAP by default, sqlite3 on request) as a
+series of split files. Each split is written by its own ``rosbags`` writer in a hidden
+folder; when it is closed its storage file moves into the bag and ``metadata.yaml`` is
+rewritten atomically to list every closed split. A process killed outright therefore
+leaves a readable bag with everything up to the last closed split; a clean close (SIGINT,
+SIGTERM, or an exception in the recorder) closes the open split too.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+from rosbags.interfaces import Qos
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+__all__ = ['TYPESTORE', 'BagError', 'SplitBagWriter', 'open_reader']
+
+#: The Jazzy message definitions (common_interfaces), for writing and decoding.
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+_STORAGE = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+
+
+class BagError(ValueError):
+    """A bag is missing, unreadable, truncated or not one of this bench's; names the path."""
+
+
+@dataclass
+class _Topic:
+    name: str
+    msgtype: str
+    qos: list[Qos]
+
+
+@dataclass
+class SplitBagWriter:
+    """Write a rosbag2 bag in bounded split files; see the module docstring."""
+
+    path: Path
+    storage: str = 'mcap'
+    custom_data: dict[str, str] = field(default_factory=dict)
+    _topics: dict[str, _Topic] = field(default_factory=dict)
+    _writer: Writer | None = None
+    _connections: dict[str, Any] = field(default_factory=dict)
+    _split_index: int = 0
+    _closed_splits: list[dict[str, Any]] = field(default_factory=list)
+    _messages_in_split: int = 0
+    _closed: bool = False
+
+    def __post_init__(self) -> None:
+        self.path = Path(self.path)
+        if self.storage not in _STORAGE:
+            msg = f'storage must be mcap or sqlite3, got {self.storage!r}'
+            raise BagError(msg)
+        if self.path.exists():
+            msg = f'{self.path}: exists already; not overwriting a bag'
+            raise BagError(msg)
+        self.path.mkdir(parents=True)
+
+    def add_topic(self, name: str, msgtype: str, qos: list[Qos]) -> None:
+        if msgtype not in TYPESTORE.types:
+            msg = f'unknown message type {msgtype!r} for {name}'
+            raise BagError(msg)
+        self._topics[name] = _Topic(name, msgtype, qos)
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        self.custom_data[key] = value
+        if self._writer is not None:
+            self._writer.set_custom_data(key, value)
+
+    def write(self, topic: str, timestamp_ns: int, raw: bytes | memoryview) -> None:
+        if self._closed:
+            msg = f'{self.path}: bag is closed'
+            raise BagError(msg)
+        if self._writer is None:
+            self._open_split()
+        assert self._writer is not None
+        connection = self._connections.get(topic)
+        if connection is None:
+            spec = self._topics[topic]
+            connection = self._writer.add_connection(
+                spec.name, spec.msgtype, typestore=TYPESTORE, offered_qos_profiles=spec.qos
+            )
+            self._connections[topic] = connection
+        self._writer.write(connection, int(timestamp_ns), raw)
+        self._messages_in_split += 1
+
+    def split(self) -> None:
+        """Close the open split (its messages are safe from now on); the next write opens one."""
+        if self._writer is None or self._messages_in_split == 0:
+            return
+        self._close_split()
+
+    def close(self) -> None:
+        """Close the open split and finish the bag. Idempotent."""
+        if self._closed:
+            return
+        if self._writer is not None:
+            self._close_split()
+        if not self._closed_splits:
+            self._write_metadata()  # an empty but valid bag
+        self._closed = True
+
+    # ---------------------------------------------------------------------------------------
+    def _split_dir(self) -> Path:
+        return self.path / f'.split_{self._split_index:04d}'
+
+    def _open_split(self) -> None:
+        self._writer = Writer(self._split_dir(), version=9, storage_plugin=_STORAGE[self.storage])
+        for key, value in self.custom_data.items():
+            self._writer.set_custom_data(key, value)
+        self._writer.open()
+        self._connections = {}
+        self._messages_in_split = 0
+
+    def _close_split(self) -> None:
+        assert self._writer is not None
+        self._writer.close()
+        self._writer = None
+        folder = self._split_dir()
+        info = yaml.safe_load((folder / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        (file_name,) = info['relative_file_paths']
+        target = f'{self.path.name}_{self._split_index}{Path(file_name).suffix}'
+        os.replace(folder / file_name, self.path / target)
+        shutil.rmtree(folder)
+        info['relative_file_paths'] = [target]
+        for entry in info.get('files', []):
+            entry['path'] = target
+        self._closed_splits.append(info)
+        self._split_index += 1
+        self._write_metadata()
+
+    def _write_metadata(self) -> None:
+        splits = self._closed_splits
+        topics: dict[str, dict[str, Any]] = {}
+        for info in splits:
+            for item in info['topics_with_message_count']:
+                name = item['topic_metadata']['name']
+                if name in topics:
+                    topics[name]['message_count'] += item['message_count']
+                else:
+                    topics[name] = {'message_count': item['message_count'], 'topic_metadata': item['topic_metadata']}
+        for name, spec in self._topics.items():  # topics that got no message yet still appear
+            if name not in topics:
+                topics[name] = {
+                    'message_count': 0,
+                    'topic_metadata': {
+                        'name': name,
+                        'type': spec.msgtype,
+                        'serialization_format': 'cdr',
+                        'offered_qos_profiles': [],
+                        'type_description_hash': TYPESTORE.hash_rihs01(spec.msgtype),
+                    },
+                }
+        starts = [i['starting_time']['nanoseconds_since_epoch'] for i in splits if i['message_count']]
+        ends = [
+            i['starting_time']['nanoseconds_since_epoch'] + i['duration']['nanoseconds']
+            for i in splits
+            if i['message_count']
+        ]
+        start = min(starts) if starts else 0
+        metadata = {
+            'rosbag2_bagfile_information': {
+                'version': 9,
+                'storage_identifier': self.storage,
+                'relative_file_paths': [p for i in splits for p in i['relative_file_paths']],
+                'duration': {'nanoseconds': (max(ends) - start) if ends else 0},
+                'starting_time': {'nanoseconds_since_epoch': start},
+                'message_count': sum(i['message_count'] for i in splits),
+                'topics_with_message_count': list(topics.values()),
+                'compression_format': '',
+                'compression_mode': '',
+                'files': [f for i in splits for f in i.get('files', [])],
+                'custom_data': dict(self.custom_data),
+                'ros_distro': 'jazzy',
+            }
+        }
+        tmp = self.path / '.metadata.yaml.tmp'
+        tmp.write_text(yaml.safe_dump(metadata, sort_keys=False))
+        os.replace(tmp, self.path / 'metadata.yaml')
+
+
+def open_reader(path: str | Path) -> Reader:
+    """An open ``rosbags`` reader for the bag at ``path``, or a `BagError` naming the problem."""
+    bag = Path(path)
+    if not bag.exists():
+        msg = f'{bag}: no such bag'
+        raise BagError(msg)
+    if not (bag / 'metadata.yaml').is_file():
+        msg = f'{bag}: not a rosbag2 bag (no metadata.yaml)'
+        raise BagError(msg)
+    try:
+        reader = Reader(bag)
+        reader.open()
+    except Exception as exc:  # rosbags raises its own errors and OS/YAML ones
+        msg = f'{bag}: cannot be read as a rosbag2 bag ({exc})'
+        raise BagError(msg) from exc
+    return reader
