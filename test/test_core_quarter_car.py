@@ -117,3 +117,12 @@ def test_the_announced_stack_law_carries_nearly_all_of_the_force() -> None:
     rigid_law_force = QuarterCarPlant(CAR, H, law).advance(heights).force  # residual ignored
     # the residual force is a small correction on the stack law's own force
     assert np.max(np.abs(rigid_law_force - tight.signals['force'])) < 0.05 * np.max(np.abs(tight.signals['force']))
+
+
+def test_the_residual_lag_is_honoured_and_cheap() -> None:
+    """One or two frames of lag both reach the residual force into the car, and differ < 1e-4."""
+    road = RoadParams(seed=4)
+    one = simulate_road_split(road, duration_s=8.0, residual_lag_frames=1).report.ideal
+    two = simulate_road_split(road, duration_s=8.0, residual_lag_frames=2).report.ideal
+    assert one.P_ele_W != two.P_ele_W
+    assert two.P_ele_W == pytest.approx(one.P_ele_W, rel=1e-4)

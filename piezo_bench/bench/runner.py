@@ -194,6 +194,7 @@ class BenchRunner:
         self.progress = progress
         self.total_frames = total_frames
         self.nodes: list[NodeProcess] = []
+        self.started_at: float | None = None  # when the source got the go signal
 
     # ---------------------------------------------------------------------------------------
     def _node_list(self) -> list[str]:
@@ -249,6 +250,7 @@ class BenchRunner:
         try:
             self._wait_ready(monitor, started)
             go = time.monotonic()
+            self.started_at = go
             monitor.start()
             report = self._watch(monitor)
             self._wait_recorder(monitor)

@@ -273,13 +273,15 @@ def simulate_road_split(
     plant = QuarterCarPlant(car, h, StackLaw.of(transducer))
     sim = StepSimulator(build_force_driven_model(transducer, load.conductance_s), h)
     heights, x1, x2, frames = [], [], [], []
-    residual = np.zeros(frame_size)
+    residuals = [np.zeros(frame_size)] * residual_lag_frames  # those of frames k - lag .. k - 1
     for first in range(0, n, frame_size):
         count = min(frame_size, n - first)
         road_frame = source.generate(count)
-        plant_frame = plant.advance(road_frame.height, residual[:count])
+        plant_frame = plant.advance(road_frame.height, residuals.pop(0)[:count])
         stack_frame = sim.advance(plant_frame.force[:, None])
-        residual = residual_force(transducer, stack_frame.output('displacement'), stack_frame.state('internal_voltage'))
+        residuals.append(
+            residual_force(transducer, stack_frame.output('displacement'), stack_frame.state('internal_voltage'))
+        )
         heights.append(road_frame.height)
         x1.append(plant_frame.unsprung_displacement)
         x2.append(plant_frame.sprung_displacement)

@@ -5,7 +5,7 @@ The car carries the stack as the mechanical port law the transducer announces on
 the stack's residual force ``T v_t - (T^2/C) x`` of frame ``k - residual_lag_frames``: it is
 slow, and it reaches the strut force only through ``k2 / k`` ~ 2e-4. The default lag of two
 frames lets this node compute frame ``k + 1`` while the transducer works on frame ``k``; it
-changes the run's figures by less than 1e-6 (see ``simulate_road_split``).
+changes the run's figures by a few 1e-6 against one frame (see ``simulate_road_split``).
 """
 
 from __future__ import annotations

@@ -1,0 +1,69 @@
+"""Speed of the node bench, with and without recording, beside the in-process engines.
+
+Usage: python benchmarks/bench_nodes.py [--repeats 3] [--duration-s 60]
+
+Every figure is measured in this one run on this machine, the median of ``--repeats``:
+the run itself (from the go signal to the final report, the real-time factor "once
+started"), the start-up (processes, imports, discovery) and the whole command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from piezo_bench.bench.runner import BenchRunner
+from piezo_bench.bench.scenario import RunConfig
+from piezo_bench.core import RoadParams, simulate_road, simulate_road_split
+
+
+def _node_run(config: RunConfig, bag: Path | None, domain: int) -> tuple[float, float, float]:
+    started = time.monotonic()
+    outcome = BenchRunner(
+        config.scenario, config.node_overrides(), bag=bag, domain_id=domain, total_frames=config.total_frames()
+    ).run()
+    return outcome.run_wall_s, outcome.startup_s, time.monotonic() - started
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--duration-s', type=float, default=60.0)
+    args = parser.parse_args()
+    duration = args.duration_s
+    config = RunConfig(scenario='road', road_class='C', seed=1, duration_s=duration)
+    work = Path(tempfile.mkdtemp(prefix='piezo_bench_bench_'))
+    rows = []
+    for label, record in (('node bench, 6 nodes', False), ('node bench, 6 nodes + recorder', True)):
+        runs = []
+        for i in range(args.repeats):
+            bag = work / f'bag_{int(record)}_{i}' if record else None
+            runs.append(_node_run(config, bag, 150 + 2 * i + int(record)))
+        run_wall, startup, total = (statistics.median(x) for x in zip(*runs, strict=True))
+        rows.append((label, run_wall, startup, total))
+    for label, fn in (
+        ('in-process engine, tight', lambda: simulate_road(RoadParams(seed=1), duration)),
+        ('in-process engine, split like the nodes', lambda: simulate_road_split(RoadParams(seed=1), duration)),
+    ):
+        fn()
+        walls = []
+        for _ in range(max(3, args.repeats)):
+            t = time.perf_counter()
+            fn()
+            walls.append(time.perf_counter() - t)
+        rows.append((label, statistics.median(walls), 0.0, statistics.median(walls)))
+    print(f'{duration:.0f} s class C road, 1 kHz, 100-sample frames; median of {args.repeats}')
+    print(f'{"case":<42} {"run (s)":>8} {"x real time":>12} {"start-up (s)":>13} {"command (s)":>12}')
+    for label, run_wall, startup, total in rows:
+        print(f'{label:<42} {run_wall:>8.2f} {duration / run_wall:>12.0f} {startup:>13.2f} {total:>12.2f}')
+    plain, recorded = rows[0][1], rows[1][1]
+    print(f'\nrecording adds {100 * (recorded / plain - 1):.0f} % to the run')
+    shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == '__main__':
+    main()

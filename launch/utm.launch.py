@@ -1,0 +1,21 @@
+"""Every node of a utm run on a full ROS 2 install: `ros2 launch piezo_bench utm.launch.py`.
+
+The source starts by itself once its inputs are matched (`autostart`); add a recorder with
+`ros2 run piezo_bench recorder --ros-args -p bag_path:=DIR` (and add it to the source's
+`sinks`). The `piezo-bench` command does all this, and more, without the launch system.
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch_ros.actions import Node
+
+NODES = ['transducer', 'harvester', 'daq', 'efficiency_monitor']
+
+
+def generate_launch_description() -> LaunchDescription:
+    config = os.path.join(get_package_share_directory('piezo_bench'), 'config', 'utm.yaml')
+    actions = [Node(package='piezo_bench', executable=name, name=name, parameters=[config]) for name in NODES]
+    actions.append(Node(package='piezo_bench', executable='utm', name='utm', parameters=[config, {'autostart': True}]))
+    return LaunchDescription(actions)

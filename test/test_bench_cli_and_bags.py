@@ -1,0 +1,140 @@
+"""The piezo-bench command as a user runs it, and the recorder's bags."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+
+from piezo_bench.bench.runner import BenchError, BenchRunner
+from piezo_bench.bench.scenario import RunConfig
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _cli(*args: str, env: dict[str, str] | None = None, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, '-m', 'piezo_bench.bench.cli', *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+    )
+
+
+@pytest.mark.parametrize(
+    ('args', 'needle'),
+    [
+        (['run', 'road', '--road-class', 'Z'], "road_class must be one of ABCDEFGH, got 'Z'"),
+        (['run', 'utm', '--load-kohm', '-3'], 'load_kohm must be > 0, got -3.0'),
+        (['run', 'road', '--road-profile', '/no/such.csv'], '/no/such.csv: no such file'),
+        (['run', 'utm', '--waveform', 'profile'], 'waveform profile needs --profile FILE.csv'),
+    ],
+)
+def test_bad_input_gives_a_one_line_error(args: list[str], needle: str) -> None:
+    result = _cli(*args)
+    assert result.returncode == 2
+    assert needle in result.stderr
+    assert 'Traceback' not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_malformed_profile_csv_is_named(tmp_path: Path) -> None:
+    bad = tmp_path / 'force.csv'
+    bad.write_text('time_s,force_N\n0.0,100.0\n0.001,abc\n')
+    result = _cli('run', 'utm', '--waveform', 'profile', '--profile', str(bad), '--engine', 'inprocess')
+    assert result.returncode == 2
+    assert f'{bad}: line 3: column force_N is not a number' in result.stderr
+
+
+def test_the_main_job_runs_the_nodes_prints_the_report_and_leaves_a_bag(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    bag = tmp_path / 'road_c'
+    report = tmp_path / 'report.json'
+    result = _cli(
+        'run', 'road', '--road-class', 'C', '--duration-s', '5', '--seed', '1',
+        '--bag', str(bag), '--report-json', str(report), '--domain-id', os.environ['ROS_DOMAIN_ID'],
+        env=ros_env,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert 'Table 8 style' in result.stdout
+    data = json.loads(report.read_text())
+    for key in ('scenario', 'engine', 'seed', 'duration_s', 'samples', 'wall_time_s', 'real_time_factor'):
+        assert key in data
+    assert data['engine'] == 'nodes'
+    assert data['samples'] == 5001
+    for kind in ('ideal', 'measured'):
+        assert {'P_ele_W', 'P_mec_net_W', 'P_mec_in_W', 'eta_NP'} <= set(data[kind])
+    assert data['energy_balance']['relative_residual'] < 5e-3
+    # the bag opens with rosbags and the Jazzy typestore alone, and every message decodes
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    counts: dict[str, int] = {}
+    with Reader(bag) as reader:
+        for connection, _, raw in reader.messages():
+            typestore.deserialize_cdr(raw, connection.msgtype)
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+    metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    config = json.loads(metadata['custom_data']['piezo_bench.config'])
+    assert counts['/road/height'] == counts['/stack/force'] == counts['/daq/measured'] == 51
+    assert counts['/efficiency/report'] == 1
+    assert counts['/bench/config'] == 1
+    assert config['road_class'] == 'C'
+    assert config['seed'] == 1
+
+
+def test_a_recorder_killed_outright_leaves_a_readable_bag(ros_env: dict[str, str], tmp_path: Path) -> None:
+    bag = tmp_path / 'crash'
+    config = RunConfig(scenario='road', duration_s=3600.0)
+    overrides = config.node_overrides()
+    overrides['recorder'] = {'split_frames': 10}
+    runner = BenchRunner(
+        'road',
+        overrides,
+        bag=bag,
+        domain_id=int(os.environ['ROS_DOMAIN_ID']),
+        log_dir=tmp_path / 'logs',
+        total_frames=config.total_frames(),
+        timeout_s=5.0,
+    )
+
+    def kill_recorder() -> None:
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline:
+            nodes = {n.name: n for n in runner.nodes}
+            recorder = nodes.get('recorder')
+            if recorder is not None and runner.started_at and time.monotonic() - runner.started_at > 2.0:
+                os.kill(recorder.pid, signal.SIGKILL)
+                return
+            time.sleep(0.05)
+
+    threading.Thread(target=kill_recorder, daemon=True).start()
+    with pytest.raises(BenchError, match=r'node recorder \(pid \d+\) exited with status -9'):
+        runner.run()
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    sequences = []
+    with Reader(bag) as reader:
+        for connection, _, raw in reader.messages(
+            connections=[c for c in reader.connections if c.topic == '/stack/force']
+        ):
+            msg = typestore.deserialize_cdr(raw, connection.msgtype)
+            sequences.append(int(msg.data[0]))
+    assert len(sequences) >= 10  # at least one closed split survived
+    assert sorted(sequences) == list(range(len(sequences)))  # and nothing in it is torn
+
+
+def test_ci_runs_exactly_the_readme_test_command() -> None:
+    ci = (REPO / '.ci' / 'run').read_text()
+    readme = (REPO / 'README.md').read_text()
+    command = ci.strip().splitlines()[-1]
+    assert command in readme

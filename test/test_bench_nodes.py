@@ -1,0 +1,171 @@
+"""The node bench: real executables as processes, real topic traffic, in a private domain."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from piezo_bench.bench.runner import BenchError, BenchRunner, config_dir
+from piezo_bench.bench.scenario import RunConfig
+from piezo_bench.core import RoadParams, SineExcitation, simulate_road, simulate_road_split, simulate_utm
+
+FIGURES = ('P_ele_W', 'P_mec_net_W', 'P_mec_in_W', 'eta_NP')
+
+
+def _runner(config: RunConfig, tmp_path: Path, **kwargs: object) -> BenchRunner:
+    return BenchRunner(
+        config.scenario,
+        config.node_overrides(),
+        domain_id=int(os.environ['ROS_DOMAIN_ID']),
+        log_dir=tmp_path / 'logs',
+        total_frames=config.total_frames(),
+        **kwargs,  # type: ignore[arg-type]
+    )
+
+
+def test_utm_run_through_every_node_equals_the_inprocess_engine(ros_env: dict[str, str], tmp_path: Path) -> None:
+    config = RunConfig(scenario='utm', waveform='sine', force_kn=1.0, frequency_hz=2.0, duration_s=3.0)
+    outcome = _runner(config, tmp_path).run()
+    expected = simulate_utm(SineExcitation(1000.0, 2.0), 3.0).report.to_dict()
+    for kind in ('ideal', 'measured'):
+        for name in (*FIGURES, 'E_ele_J', 'E_mec_in_J', 'P_ele_peak_W', 'eta_P'):
+            assert outcome.report[kind][name] == pytest.approx(expected[kind][name], rel=1e-12), (kind, name)
+    assert outcome.report['energy_balance']['relative_residual'] < 5e-3
+    assert set(outcome.exit_codes.values()) == {0}
+
+
+def test_road_run_through_every_node_is_deterministic_and_matches_the_engines(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    config = RunConfig(scenario='road', road_class='C', seed=4, duration_s=8.0)
+    first = _runner(config, tmp_path / 'a').run().report
+    second = _runner(config, tmp_path / 'b').run().report
+    split = simulate_road_split(RoadParams(road_class='C', seed=4), 8.0).report.to_dict()
+    tight = simulate_road(RoadParams(road_class='C', seed=4), 8.0).report.to_dict()
+    for name in FIGURES:
+        assert first['ideal'][name] == second['ideal'][name], name  # same seed, same numbers
+        assert first['measured'][name] == second['measured'][name], name
+        assert first['ideal'][name] == pytest.approx(split['ideal'][name], rel=1e-12), name
+        assert first['ideal'][name] == pytest.approx(tight['ideal'][name], rel=5e-3), name
+        assert first['measured'][name] == pytest.approx(tight['measured'][name], rel=5e-3), name
+
+
+def _act_when_running(runner: BenchRunner, name: str, sig: int, after_s: float) -> threading.Thread:
+    """Send ``sig`` to node ``name`` once the run has been going for ``after_s``."""
+
+    def act() -> None:
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline:
+            nodes = {n.name: n for n in runner.nodes}
+            started = runner.started_at
+            if name in nodes and nodes[name].process is not None and started and time.monotonic() - started > after_s:
+                os.kill(nodes[name].pid, sig)
+                return
+            time.sleep(0.05)
+
+    thread = threading.Thread(target=act, daemon=True)
+    thread.start()
+    return thread
+
+
+def test_a_killed_node_is_named_and_the_run_stops(ros_env: dict[str, str], tmp_path: Path) -> None:
+    config = RunConfig(scenario='road', duration_s=3600.0)
+    runner = _runner(config, tmp_path, timeout_s=5.0)
+    _act_when_running(runner, 'transducer', signal.SIGKILL, after_s=0.5)
+    with pytest.raises(BenchError, match=r'node transducer \(pid \d+\) exited with status -9'):
+        runner.run()
+    assert all(n.exit_code() is not None for n in runner.nodes)  # everything we started is gone
+
+
+def test_a_stalled_node_is_named(ros_env: dict[str, str], tmp_path: Path) -> None:
+    config = RunConfig(scenario='utm', duration_s=3600.0)
+    runner = _runner(config, tmp_path, timeout_s=3.0)
+    _act_when_running(runner, 'daq', signal.SIGSTOP, after_s=0.5)
+    try:
+        with pytest.raises(BenchError, match='node daq stopped consuming frames'):
+            runner.run()
+    finally:
+        for node in runner.nodes:
+            if node.process is not None and node.process.poll() is None:
+                node.process.send_signal(signal.SIGCONT)
+                node.process.kill()
+                node.process.wait()
+
+
+def test_an_invalid_parameter_stops_the_node_with_a_message(ros_env: dict[str, str]) -> None:
+    result = subprocess.run(
+        [sys.executable, '-m', 'piezo_bench.nodes.transducer', '--ros-args', '-p', 'stack.mass_kg:=-1.0'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=ros_env,
+    )
+    assert result.returncode == 2
+    assert 'mass_kg' in result.stderr
+    assert '-1.0' in result.stderr
+    assert 'Traceback' not in result.stderr
+
+
+def test_an_invalid_parameter_fails_the_run_naming_node_and_parameter(ros_env: dict[str, str], tmp_path: Path) -> None:
+    config = RunConfig(scenario='utm', duration_s=2.0)
+    overrides = config.node_overrides()
+    overrides['daq'] = {'daq.filter_cutoff_hz': 900.0}
+    runner = BenchRunner(
+        'utm', overrides, domain_id=int(os.environ['ROS_DOMAIN_ID']), log_dir=tmp_path / 'logs', total_frames=20
+    )
+    with pytest.raises(BenchError, match=r'node daq .* status 2(.|\n)*filter_cutoff_hz'):
+        runner.run()
+
+
+def _read_law(env: dict[str, str], extra: list[str]) -> float:
+    """Start the harvester with ``extra`` ROS arguments and read its announced conductance."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'piezo_bench.nodes.harvester', '--ros-args', *extra],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    context = Context()
+    rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
+    try:
+        node = rclpy.create_node('law_reader', context=context)
+        got: list[float] = []
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        node.create_subscription(Float64, '/load/law', lambda m: got.append(m.data), qos)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        deadline = time.monotonic() + 60.0
+        while not got and time.monotonic() < deadline and proc.poll() is None:
+            executor.spin_once(timeout_sec=0.1)
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    assert got, f'no /load/law from the harvester: {err.decode()[-500:]}'
+    return got[0]
+
+
+def test_parameters_from_yaml_and_overrides_reach_the_node(ros_env: dict[str, str], tmp_path: Path) -> None:
+    scenario = str(config_dir() / 'road.yaml')
+    assert _read_law(ros_env, ['--params-file', scenario]) == pytest.approx(1 / 51430.0)
+    assert _read_law(ros_env, ['--params-file', scenario, '-p', 'load.resistance_ohm:=97780.0']) == pytest.approx(
+        1 / 97780.0
+    )
+    own = tmp_path / 'mine.yaml'
+    own.write_text('harvester:\n  ros__parameters:\n    load:\n      resistance_ohm: 143800.0\n')
+    assert _read_law(ros_env, ['--params-file', str(own)]) == pytest.approx(1 / 143800.0)
