@@ -8,8 +8,9 @@ The source starts by itself once its inputs are matched (`autostart`); add a rec
 import os
 
 from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
 from launch_ros.actions import Node
+
+from launch import LaunchDescription
 
 NODES = ['quarter_car', 'transducer', 'harvester', 'daq', 'efficiency_monitor']
 
