@@ -138,3 +138,57 @@ def test_ci_runs_exactly_the_readme_test_command() -> None:
     readme = (REPO / 'README.md').read_text()
     command = ci.strip().splitlines()[-1]
     assert command in readme
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_interrupting_the_bench_stops_every_node(ros_env: dict[str, str], tmp_path: Path, sig: int) -> None:
+    logs = tmp_path / 'logs'
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'piezo_bench.bench.cli', 'run', 'road', '--duration-s', '3600', '--log-dir', str(logs),
+         '--domain-id', os.environ['ROS_DOMAIN_ID']],
+        env=ros_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),  # as a script's background job
+    )  # fmt: skip
+    deadline = time.monotonic() + 120.0
+    while not (logs / 'efficiency_monitor.log').exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(5.0)  # the nodes are up and running
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert 'piezo-bench: interrupted' in err
+    node_logs = sorted(p.stem for p in logs.glob('*.log'))
+    assert 'transducer' in node_logs
+    assert _node_processes(os.environ['ROS_DOMAIN_ID']) == []
+
+
+def _node_processes(domain: str) -> list[int]:
+    """PIDs of bench nodes running in ``domain`` (read from /proc: cmdline and environment)."""
+    found = []
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / 'cmdline').read_bytes()
+            environ = (entry / 'environ').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        if b'piezo_bench.nodes.' in cmdline and f'ROS_DOMAIN_ID={domain}'.encode() in environ:
+            found.append(int(entry.name))
+    return found
+
+
+def test_the_node_process_scan_sees_a_running_node(ros_env: dict[str, str]) -> None:
+    """The check above can fail: it finds a node that is running."""
+    proc = subprocess.Popen([sys.executable, '-m', 'piezo_bench.nodes.harvester'], env=ros_env)
+    try:
+        deadline = time.monotonic() + 30.0
+        while proc.pid not in _node_processes(os.environ['ROS_DOMAIN_ID']) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert proc.pid in _node_processes(os.environ['ROS_DOMAIN_ID'])
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)

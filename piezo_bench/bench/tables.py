@@ -70,7 +70,8 @@ def format_report(report: Mapping[str, Any]) -> str:
     scenario = report.get('scenario', '')
     config = report.get('config', {})
     if scenario == 'road':
-        table = format_road_table(report, str(config.get('road_class', 'profile')))
+        label = 'profile' if config.get('road_profile') else str(config.get('road_class', '-'))
+        table = format_road_table(report, label)
     else:
         force_kn = float(config.get('force_kn', math.nan))
         table = format_utm_table(report, force_kn, float(config.get('load_kohm', math.nan)))
