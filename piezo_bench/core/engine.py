@@ -180,6 +180,13 @@ def simulate_utm(
     )
 
 
+def _road_source(road: RoadParams | ProfileRoad) -> tuple[RoadGenerator | ProfileRoad, float]:
+    """A fresh source of road samples and its sample rate [Hz]."""
+    if isinstance(road, RoadParams):
+        return RoadGenerator(road), road.sample_rate_hz
+    return road.rewound(), 1.0 / road.sample_period_s
+
+
 def simulate_road(
     road: RoadParams | ProfileRoad | None = None,
     duration_s: float = 60.0,
@@ -207,12 +214,7 @@ def simulate_road(
     car = car or QuarterCarParams()
     transducer = transducer or TransducerParams()
     load = load or LoadParams()
-    if isinstance(road, RoadParams):
-        source: RoadGenerator | ProfileRoad = RoadGenerator(road)
-        sample_rate = road.sample_rate_hz
-    else:
-        source = road.rewound()
-        sample_rate = 1.0 / road.sample_period_s
+    source, sample_rate = _road_source(road)
     h = 1.0 / sample_rate
     n = _sample_count(duration_s, h)
     road_frame = source.generate(n)
@@ -262,12 +264,7 @@ def simulate_road_split(
     car = car or QuarterCarParams()
     transducer = transducer or TransducerParams()
     load = load or LoadParams()
-    if isinstance(road, RoadParams):
-        source: RoadGenerator | ProfileRoad = RoadGenerator(road)
-        sample_rate = road.sample_rate_hz
-    else:
-        source = road.rewound()
-        sample_rate = 1.0 / road.sample_period_s
+    source, sample_rate = _road_source(road)
     h = 1.0 / sample_rate
     n = _sample_count(duration_s, h)
     plant = QuarterCarPlant(car, h, StackLaw.of(transducer))

@@ -61,6 +61,15 @@ class RoadFrame:
     rate: FloatArray
 
 
+def _frame_with_rate(start: int, height: FloatArray, previous_height: float, h: float) -> RoadFrame:
+    """The frame of ``height`` with the slopes of the intervals ending at each sample."""
+    rate = np.empty(height.size)
+    if height.size:
+        rate[0] = 0.0 if start == 0 else (height[0] - previous_height) / h
+        rate[1:] = np.diff(height) / h
+    return RoadFrame(start_index=start, height=height, rate=rate)
+
+
 @dataclass(frozen=True)
 class _Section:
     corner_rad_s: float
@@ -210,13 +219,11 @@ class RoadGenerator:
                 else:
                     height[offset:] += y
                 self._state[j, 0] = y[-1]
-        rate = np.empty(n_samples)
+        frame = _frame_with_rate(start, height, self._previous_height, self.sample_period_s)
         if n_samples:
-            rate[0] = 0.0 if start == 0 else (height[0] - self._previous_height) / self.sample_period_s
-            rate[1:] = np.diff(height) / self.sample_period_s
             self._previous_height = float(height[-1])
         self._emitted += n_samples
-        return RoadFrame(start_index=start, height=height, rate=rate)
+        return frame
 
 
 class ProfileRoad:
@@ -268,13 +275,11 @@ class ProfileRoad:
             raise ParameterError(msg)
         t = (start + np.arange(n_samples)) * self.sample_period_s
         height = np.interp(t, self._time, self._height)
-        rate = np.empty(n_samples)
+        frame = _frame_with_rate(start, height, self._previous_height, self.sample_period_s)
         if n_samples:
-            rate[0] = 0.0 if start == 0 else (height[0] - self._previous_height) / self.sample_period_s
-            rate[1:] = np.diff(height) / self.sample_period_s
             self._previous_height = float(height[-1])
         self._emitted += n_samples
-        return RoadFrame(start_index=start, height=height, rate=rate)
+        return frame
 
 
 def spatial_psd(
