@@ -210,6 +210,7 @@ class BenchRunner:
         env.setdefault('ROS_LOG_DIR', str(self.log_dir / 'ros'))
         env.setdefault('HOME', str(self.log_dir))
         env['PYTHONUNBUFFERED'] = '1'
+        env['PIEZO_BENCH_FAST_EXIT'] = '1'  # nodes skip interpreter finalization once closed
         env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
         profile = config_dir() / 'fastdds_bench.xml'
         if profile.is_file():
@@ -329,7 +330,7 @@ class BenchRunner:
         if self.bag is None or not self.total_frames:
             return
         deadline = time.monotonic() + self.timeout_s
-        while monitor.credit.get('recorder', -1) < self.total_frames - 1:
+        while monitor.sequence.get('recorder', -1) < self.total_frames - 1:
             monitor.spin(0.05)
             self._check_alive()
             if time.monotonic() > deadline:
@@ -347,7 +348,8 @@ class BenchRunner:
 
 
 class _GraphMonitor:
-    """The runner's own ROS node: heartbeats, credits, the go signal, the final report."""
+    """The runner's own ROS node: heartbeats (liveness, last frame per node), the go signal,
+    the final report. It does not read the per-frame credits: every message it takes costs."""
 
     def __init__(self, domain_id: int, config_json: str, fastdds_profile: str | None) -> None:
         import rclpy
@@ -374,10 +376,8 @@ class _GraphMonitor:
         events = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE)
         self.ready: dict[str, bool] = {}
         self.sequence: dict[str, int] = {}
-        self.credit: dict[str, int] = {}
         self.report: dict[str, Any] | None = None
         self.node.create_subscription(KeyValue, '/bench/heartbeat', self._on_heartbeat, events)
-        self.node.create_subscription(KeyValue, '/bench/credit', self._on_credit, events)
         self.node.create_subscription(String, '/efficiency/report', self._on_report, latched)
         self._start_pub = self.node.create_publisher(Bool, '/bench/start', latched)
         self._config_pub = self.node.create_publisher(String, '/bench/config', latched)
@@ -391,14 +391,6 @@ class _GraphMonitor:
         self.ready[msg.key] = ready == '1'
         with contextlib.suppress(ValueError):
             self.sequence[msg.key] = max(self.sequence.get(msg.key, -1), int(seq))
-
-    def _on_credit(self, msg: Any) -> None:
-        try:
-            value = int(msg.value)
-        except ValueError:
-            return
-        self.credit[msg.key] = max(self.credit.get(msg.key, -1), value)
-        self.sequence[msg.key] = max(self.sequence.get(msg.key, -1), value)
 
     def _on_report(self, msg: Any) -> None:
         self.report = json.loads(msg.data)

@@ -6,24 +6,17 @@ import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..core import (
-    DaqParams,
-    LoadParams,
-    ParameterError,
-    ProfileExcitation,
-    ProfileRoad,
-    RoadParams,
-    SimulationResult,
-    SineExcitation,
-    StepExcitation,
-    simulate_road,
-    simulate_utm,
-)
-from ..core.utm import Excitation
+from ..core.errors import ParameterError
+from ..core.params import DaqParams, LoadParams, RoadParams
+from ..core.utm import Excitation, ProfileExcitation, SineExcitation, StepExcitation
+
+if TYPE_CHECKING:  # the engines load numba and scipy: only when a run needs them
+    from ..core.engine import SimulationResult
+    from ..core.road import ProfileRoad
 from .csvio import read_columns
 
 __all__ = ['RunConfig', 'report_dict', 'run_inprocess']
@@ -92,6 +85,8 @@ class RunConfig:
     def road_source(self) -> RoadParams | ProfileRoad:
         if self.road_profile is None:
             return self.road_params
+        from ..core.road import ProfileRoad
+
         cols = read_columns(self.road_profile, ('time_s', 'road_height_m'))
         return ProfileRoad(cols['time_s'], cols['road_height_m'], self.sample_rate_hz)
 
@@ -110,9 +105,9 @@ class RunConfig:
             return float(self.duration_s)
         if self.scenario == 'road':
             if self.road_profile is not None:
-                source = self.road_source()
-                assert isinstance(source, ProfileRoad)
-                return (source.samples_available - 1) / self.sample_rate_hz
+                cols = read_columns(self.road_profile, ('time_s', 'road_height_m'))
+                span = float(cols['time_s'][-1] - cols['time_s'][0])
+                return math.floor(span * self.sample_rate_hz + 1e-9) / self.sample_rate_hz  # on the sample grid
             return 60.0
         excitation = self.excitation()
         if isinstance(excitation, ProfileExcitation):
@@ -178,6 +173,8 @@ class RunConfig:
 
 def run_inprocess(config: RunConfig) -> tuple[SimulationResult, dict[str, Any]]:
     """Run the tightly coupled in-process engine; return the result and its report dict."""
+    from ..core.engine import simulate_road, simulate_utm
+
     started = time.perf_counter()
     duration = config.resolved_duration_s()
     daq = DaqParams(sample_rate_hz=config.sample_rate_hz)

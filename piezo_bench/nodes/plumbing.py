@@ -278,11 +278,14 @@ class BenchNode(Node):
 
     def _beat(self) -> None:
         # every 20 ms while matching (the runner starts as soon as all are ready), then every
-        # heartbeat_s (a timer created in a callback is not seen by the EventsExecutor)
+        # heartbeat_s (the period is changed in place: a timer created in a callback is not
+        # seen by the EventsExecutor)
         now = time.monotonic()
         ready = self._ready_seen or self.ready
         if ready and now - self._last_beat < self.heartbeat_s:
             return
+        if ready and not self._ready_seen:
+            self._heartbeat_timer.timer_period_ns = int(self.heartbeat_s * 1e9)  # slow down once ready
         self._ready_seen = ready
         self._last_beat = now
         self._heartbeat_pub.publish(KeyValue(key=self.get_name(), value=f'{int(ready)} {self.last_sequence}'))
@@ -351,6 +354,12 @@ def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -
         if profiler is not None and profile_dir:
             profiler.disable()
             profiler.dump_stats(os.path.join(profile_dir, f'{node_name}.prof'))
+    if os.environ.get('PIEZO_BENCH_FAST_EXIT') == '1':
+        # set by the runner: everything is closed (the recorder's bag included), so skip
+        # the interpreter's finalization, which costs ~0.2 s of CPU per node at shutdown
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
     return code
 
 

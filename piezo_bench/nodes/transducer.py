@@ -36,6 +36,9 @@ class TransducerNode(BenchNode):
         self.params = params
         self.sample_rate_hz = float(self._declare('sample_rate_hz', 1000.0, 'sample rate [Hz]', (1.0, 1e6)))
         self.substeps = int(self._declare('substeps', 1, 'exact sub-steps per sample', (1, 1000)))
+        self.check_load_current = bool(
+            self._declare('check_load_current', True, "check the harvester's current against G v_p every frame")
+        )
         self.sim: StepSimulator | None = None
         self.conductance_s: float | None = None
         self._force: dict[int, Frame] = {}
@@ -62,7 +65,8 @@ class TransducerNode(BenchNode):
         )
         self.create_subscription(Float64, '/load/law', self._on_law, latched_qos())
         self.subscribe_frames('/stack/force', self._on_force)
-        self.subscribe_frames('/load/current', self._on_current)
+        if self.check_load_current:
+            self.subscribe_frames('/load/current', self._on_current)
 
     def _on_law(self, msg: Float64) -> None:
         g = float(msg.data)
@@ -122,7 +126,8 @@ class TransducerNode(BenchNode):
                     p_mec_W=force * velocity,
                 ),
             )
-            self._own_current[k] = out.output('current')
+            if self.check_load_current:
+                self._own_current[k] = out.output('current')
             self.last_sequence = k
             self._next += 1
 
