@@ -13,20 +13,37 @@ from __future__ import annotations
 import os
 import shutil
 from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
-from rosbags.interfaces import Qos
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
 
-__all__ = ['TYPESTORE', 'BagError', 'SplitBagWriter', 'open_reader']
+if TYPE_CHECKING:  # rosbags loads on first use: the CLI's start-up does not pay for it
+    from rosbags.interfaces import Qos
+    from rosbags.rosbag2 import Reader, Writer
+    from rosbags.typesys.store import Typestore
 
-#: The Jazzy message definitions (common_interfaces), for writing and decoding.
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+__all__ = [
+    'EXPORT_COLUMNS',
+    'STORAGES',
+    'BagError',
+    'SplitBagWriter',
+    'export_columns',
+    'jazzy_typestore',
+    'open_reader',
+    'read_frame_topics',
+]
 
-_STORAGE = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+STORAGES = ('mcap', 'sqlite3')
+
+
+@cache
+def jazzy_typestore() -> Typestore:
+    """The Jazzy message definitions (common_interfaces), for writing and decoding."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
 
 
 class BagError(ValueError):
@@ -57,7 +74,7 @@ class SplitBagWriter:
 
     def __post_init__(self) -> None:
         self.path = Path(self.path)
-        if self.storage not in _STORAGE:
+        if self.storage not in STORAGES:
             msg = f'storage must be mcap or sqlite3, got {self.storage!r}'
             raise BagError(msg)
         if self.path.exists():
@@ -66,7 +83,7 @@ class SplitBagWriter:
         self.path.mkdir(parents=True)
 
     def add_topic(self, name: str, msgtype: str, qos: list[Qos]) -> None:
-        if msgtype not in TYPESTORE.types:
+        if msgtype not in jazzy_typestore().types:
             msg = f'unknown message type {msgtype!r} for {name}'
             raise BagError(msg)
         self._topics[name] = _Topic(name, msgtype, qos)
@@ -87,7 +104,7 @@ class SplitBagWriter:
         if connection is None:
             spec = self._topics[topic]
             connection = self._writer.add_connection(
-                spec.name, spec.msgtype, typestore=TYPESTORE, offered_qos_profiles=spec.qos
+                spec.name, spec.msgtype, typestore=jazzy_typestore(), offered_qos_profiles=spec.qos
             )
             self._connections[topic] = connection
         self._writer.write(connection, int(timestamp_ns), raw)
@@ -114,7 +131,10 @@ class SplitBagWriter:
         return self.path / f'.split_{self._split_index:04d}'
 
     def _open_split(self) -> None:
-        self._writer = Writer(self._split_dir(), version=9, storage_plugin=_STORAGE[self.storage])
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        plugin = StoragePlugin.MCAP if self.storage == 'mcap' else StoragePlugin.SQLITE3
+        self._writer = Writer(self._split_dir(), version=9, storage_plugin=plugin)
         for key, value in self.custom_data.items():
             self._writer.set_custom_data(key, value)
         self._writer.open()
@@ -157,7 +177,7 @@ class SplitBagWriter:
                         'type': spec.msgtype,
                         'serialization_format': 'cdr',
                         'offered_qos_profiles': [],
-                        'type_description_hash': TYPESTORE.hash_rihs01(spec.msgtype),
+                        'type_description_hash': jazzy_typestore().hash_rihs01(spec.msgtype),
                     },
                 }
         starts = [i['starting_time']['nanoseconds_since_epoch'] for i in splits if i['message_count']]
@@ -197,6 +217,8 @@ def open_reader(path: str | Path) -> Reader:
     if not (bag / 'metadata.yaml').is_file():
         msg = f'{bag}: not a rosbag2 bag (no metadata.yaml)'
         raise BagError(msg)
+    from rosbags.rosbag2 import Reader
+
     try:
         reader = Reader(bag)
         reader.open()
@@ -204,3 +226,79 @@ def open_reader(path: str | Path) -> Reader:
         msg = f'{bag}: cannot be read as a rosbag2 bag ({exc})'
         raise BagError(msg) from exc
     return reader
+
+
+#: What `export` writes: column name -> (topic, channel).
+EXPORT_COLUMNS: dict[str, tuple[str, str]] = {
+    'road_height': ('/road/height', 'road_height_m'),
+    'force': ('/stack/force', 'force_N'),
+    'displacement': ('/stack/motion', 'displacement_m'),
+    'velocity': ('/stack/motion', 'velocity_m_per_s'),
+    'voltage': ('/stack/voltage', 'voltage_V'),
+    'current': ('/load/current', 'current_A'),
+    'measured_force': ('/daq/measured', 'force_N'),
+    'measured_displacement': ('/daq/measured', 'displacement_m'),
+    'measured_velocity': ('/daq/measured', 'velocity_m_per_s'),
+    'measured_voltage': ('/daq/measured', 'voltage_V'),
+    'measured_current': ('/daq/measured', 'current_A'),
+}
+
+
+def read_frame_topics(path: str | Path, topics: set[str] | None = None) -> dict[str, list[Any]]:
+    """Every frame of the bag's frame topics (or of ``topics``), in sequence order.
+
+    Raises `BagError` for a missing, unreadable or foreign bag, and for a topic whose frames
+    are not the consecutive sequence 0, 1, 2, ... (a torn recording).
+    """
+    from .frames import FrameError, decode_cdr
+
+    reader = open_reader(path)
+    frames: dict[str, list[Any]] = {}
+    try:
+        wanted = [
+            c
+            for c in reader.connections
+            if c.msgtype == 'std_msgs/msg/Float64MultiArray' and (topics is None or c.topic in topics)
+        ]
+        for connection, _, raw in reader.messages(connections=wanted):
+            try:
+                frame = decode_cdr(raw)
+            except FrameError as exc:
+                msg = f'{path}: topic {connection.topic} does not hold piezo_bench frames ({exc})'
+                raise BagError(msg) from None
+            frames.setdefault(connection.topic, []).append(frame)
+    except BagError:
+        raise
+    except Exception as exc:  # a truncated storage file surfaces here
+        msg = f'{path}: cannot be read to the end ({exc})'
+        raise BagError(msg) from exc
+    finally:
+        reader.close()
+    for topic, items in frames.items():
+        if topic == '/stack/law':
+            continue
+        items.sort(key=lambda f: f.sequence)
+        for expected, frame in enumerate(items):
+            if frame.sequence != expected:
+                msg = f'{path}: {topic} jumps from frame {expected - 1} to {frame.sequence}: the bag is torn'
+                raise BagError(msg)
+    return frames
+
+
+def export_columns(path: str | Path) -> dict[str, Any]:
+    """One wide table of a bag: ``time_s`` plus every `EXPORT_COLUMNS` column it recorded (SI)."""
+    import numpy as np
+
+    frames = read_frame_topics(path, {topic for topic, _ in EXPORT_COLUMNS.values()})
+    present = {name: spec for name, spec in EXPORT_COLUMNS.items() if spec[0] in frames}
+    if not present:
+        msg = f'{path}: records none of the bench signals ({", ".join(sorted(EXPORT_COLUMNS))})'
+        raise BagError(msg)
+    # a bag cut short (a crash) ends on a split boundary; keep the frames every topic has
+    count = min(len(frames[topic]) for topic, _ in present.values())
+    first_topic = next(iter(present.values()))[0]
+    time_s = np.concatenate([f.times() for f in frames[first_topic][:count]])
+    table: dict[str, Any] = {'time_s': time_s}
+    for name, (topic, channel) in present.items():
+        table[name] = np.concatenate([f.channel(channel) for f in frames[topic][:count]])
+    return table

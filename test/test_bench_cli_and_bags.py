@@ -11,6 +11,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from rosbags.rosbag2 import Reader
@@ -192,3 +193,59 @@ def test_the_node_process_scan_sees_a_running_node(ros_env: dict[str, str]) -> N
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=30)
+
+
+def test_export_writes_the_recorded_signals_in_si_units(ros_env: dict[str, str], tmp_path: Path) -> None:
+    from piezo_bench.bench.csvio import read_columns
+    from piezo_bench.core import SineExcitation, simulate_utm
+
+    bag = tmp_path / 'utm'
+    run = _cli(
+        'run', 'utm', '--duration-s', '2', '--bag', str(bag), '--domain-id', os.environ['ROS_DOMAIN_ID'], env=ros_env
+    )
+    assert run.returncode == 0, run.stderr
+    csv = tmp_path / 'utm.csv'
+    result = _cli('export', str(bag), '--csv', str(csv))
+    assert result.returncode == 0, result.stderr
+    names = ('force', 'displacement', 'velocity', 'voltage', 'current')
+    table = read_columns(csv, ('time_s', *names, *(f'measured_{n}' for n in names)))
+    expected = simulate_utm(SineExcitation(1000.0, 2.0), 2.0).signals
+    assert table['time_s'].size == 2001
+    for name in names:
+        np.testing.assert_allclose(table[name], expected[name], rtol=1e-12, atol=1e-18, err_msg=name)
+        np.testing.assert_allclose(table[f'measured_{name}'], expected[f'measured_{name}'], rtol=1e-12, atol=1e-18)
+
+
+def test_bad_bags_get_a_one_line_error(tmp_path: Path) -> None:
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    empty = tmp_path / 'empty'
+    empty.mkdir()
+    foreign = tmp_path / 'foreign'
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    kind = 'std_msgs/msg/Float64MultiArray'
+    with Writer(foreign, version=9) as writer:
+        connection = writer.add_connection('/stack/force', kind, typestore=typestore)
+        msg = typestore.types[kind](
+            layout=typestore.types['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0), data=np.zeros(3)
+        )
+        writer.write(connection, 0, typestore.serialize_cdr(msg, kind))
+    broken = tmp_path / 'broken'
+    broken.mkdir()
+    (broken / 'metadata.yaml').write_text(
+        'rosbag2_bagfile_information: {version: 9, storage_identifier: mcap, relative_file_paths: [x.mcap]}\n'
+    )
+    (broken / 'x.mcap').write_bytes(b'\x89MCAP0\r\ntruncated')
+    cases = [
+        (tmp_path / 'missing', 'no such bag'),
+        (empty, 'not a rosbag2 bag (no metadata.yaml)'),
+        (foreign, 'topic /stack/force does not hold piezo_bench frames'),
+        (broken, 'cannot be read'),
+    ]
+    for bag, needle in cases:
+        result = _cli('export', str(bag), '--csv', str(tmp_path / 'out.csv'))
+        assert result.returncode == 2, (bag, result.stderr)
+        assert needle in result.stderr, (bag, result.stderr)
+        assert 'Traceback' not in result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1

@@ -9,8 +9,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from ..bag import BagError
 from ..core import ParameterError
-from .csvio import InputFileError
+from .csvio import InputFileError, write_columns
 from .runner import BenchError, BenchRunner
 from .scenario import RunConfig, json_safe, report_dict, run_inprocess
 from .tables import format_report
@@ -56,7 +57,19 @@ def build_parser() -> argparse.ArgumentParser:
     utm.add_argument('--cycles', type=int, default=10, help='cycles to run (step: 10 s each)')
     utm.add_argument('--profile', default=None, help='CSV with time_s, force_N for --waveform profile')
     _add_common_run_options(utm)
+    export = sub.add_parser('export', help="write a bag's signals as one wide CSV table (SI units)")
+    export.add_argument('bag', type=Path, help='the bag folder')
+    export.add_argument('--csv', type=Path, required=True, help='the CSV file to write')
     return parser
+
+
+def _command_export(args: argparse.Namespace) -> int:
+    from ..bag import export_columns
+
+    table = export_columns(args.bag)
+    write_columns(args.csv, table)
+    print(f'{args.csv}: {table["time_s"].size} rows, columns {", ".join(table)}')
+    return 0
 
 
 def _config_from_args(args: argparse.Namespace) -> RunConfig:
@@ -149,7 +162,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == 'run':
             return _command_run(args)
-    except (ParameterError, InputFileError, BenchError) as exc:
+        if args.command == 'export':
+            return _command_export(args)
+    except (ParameterError, InputFileError, BenchError, BagError) as exc:
         print(f'piezo-bench: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
