@@ -195,7 +195,7 @@ def test_the_node_process_scan_sees_a_running_node(ros_env: dict[str, str]) -> N
         proc.wait(timeout=30)
 
 
-def test_export_writes_the_recorded_signals_in_si_units(ros_env: dict[str, str], tmp_path: Path) -> None:
+def test_export_and_report_read_the_recorded_run(ros_env: dict[str, str], tmp_path: Path) -> None:
     from piezo_bench.bench.csvio import read_columns
     from piezo_bench.core import SineExcitation, simulate_utm
 
@@ -209,11 +209,19 @@ def test_export_writes_the_recorded_signals_in_si_units(ros_env: dict[str, str],
     assert result.returncode == 0, result.stderr
     names = ('force', 'displacement', 'velocity', 'voltage', 'current')
     table = read_columns(csv, ('time_s', *names, *(f'measured_{n}' for n in names)))
-    expected = simulate_utm(SineExcitation(1000.0, 2.0), 2.0).signals
+    engine = simulate_utm(SineExcitation(1000.0, 2.0), 2.0)
+    expected = engine.signals
     assert table['time_s'].size == 2001
     for name in names:
         np.testing.assert_allclose(table[name], expected[name], rtol=1e-12, atol=1e-18, err_msg=name)
         np.testing.assert_allclose(table[f'measured_{name}'], expected[f'measured_{name}'], rtol=1e-12, atol=1e-18)
+    plots = tmp_path / 'plots'
+    report = _cli('report', str(bag), '--out', str(plots))
+    assert report.returncode == 0, report.stderr
+    assert 'Tables 1-4 style' in report.stdout
+    assert f'{100 * engine.report.ideal.eta_P:.3f}' in report.stdout  # the run's own eta_P
+    for name in ('time_series.png', 'hysteresis_loops.png'):
+        assert (plots / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
 
 
 def test_bad_bags_get_a_one_line_error(tmp_path: Path) -> None:

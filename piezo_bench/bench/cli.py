@@ -60,7 +60,25 @@ def build_parser() -> argparse.ArgumentParser:
     export = sub.add_parser('export', help="write a bag's signals as one wide CSV table (SI units)")
     export.add_argument('bag', type=Path, help='the bag folder')
     export.add_argument('--csv', type=Path, required=True, help='the CSV file to write')
+    report = sub.add_parser('report', help="a bag's paper-style tables, and its plots as PNG with --out")
+    report.add_argument('bag', type=Path, help='the bag folder')
+    report.add_argument('--out', type=Path, default=None, help='folder for the PNG plots')
     return parser
+
+
+def _command_report(args: argparse.Namespace) -> int:
+    from .report import report_bag
+
+    stored, config, files = report_bag(args.bag, args.out)
+    scenario = config.get('scenario', 'measurement')
+    print(f'{args.bag}: {scenario} run')
+    if stored is None:
+        print('no efficiency figures: the bag holds neither a final report nor measured signals')
+    else:
+        print(format_report({**stored, 'scenario': scenario, 'config': config}, header=False))
+    for path in files:
+        print(f'plot written to {path}')
+    return 0
 
 
 def _command_export(args: argparse.Namespace) -> int:
@@ -164,6 +182,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _command_run(args)
         if args.command == 'export':
             return _command_export(args)
+        if args.command == 'report':
+            return _command_report(args)
     except (ParameterError, InputFileError, BenchError, BagError) as exc:
         print(f'piezo-bench: error: {exc}', file=sys.stderr)
         return 2

@@ -65,8 +65,8 @@ def format_energy_balance(balance: Mapping[str, float]) -> str:
     )
 
 
-def format_report(report: Mapping[str, Any]) -> str:
-    """The whole printed report of a run, from its JSON form."""
+def format_report(report: Mapping[str, Any], header: bool = True) -> str:
+    """The whole printed report of a run, from its JSON form (``header``: the timing line)."""
     scenario = report.get('scenario', '')
     config = report.get('config', {})
     if scenario == 'road':
@@ -80,4 +80,8 @@ def format_report(report: Mapping[str, Any]) -> str:
         f'({report.get("samples")} samples) in {report.get("wall_time_s", 0.0):.2f} s wall time, '
         f'{report.get("real_time_factor", 0.0):.0f}x real time'
     )
-    return '\n'.join([head, table, format_energy_balance(report['energy_balance'])])
+    lines = [head] if header else []
+    lines.append(table)
+    if report.get('energy_balance'):
+        lines.append(format_energy_balance(report['energy_balance']))
+    return '\n'.join(lines)
