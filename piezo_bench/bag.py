@@ -300,5 +300,6 @@ def export_columns(path: str | Path) -> dict[str, Any]:
     time_s = np.concatenate([f.times() for f in frames[first_topic][:count]])
     table: dict[str, Any] = {'time_s': time_s}
     for name, (topic, channel) in present.items():
-        table[name] = np.concatenate([f.channel(channel) for f in frames[topic][:count]])
+        if channel in frames[topic][0].channels:  # an imported measurement may lack some
+            table[name] = np.concatenate([f.channel(channel) for f in frames[topic][:count]])
     return table

@@ -257,3 +257,44 @@ def test_bad_bags_get_a_one_line_error(tmp_path: Path) -> None:
         assert needle in result.stderr, (bag, result.stderr)
         assert 'Traceback' not in result.stderr
         assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_a_lab_measurement_imports_into_a_bag_that_report_and_export_read(tmp_path: Path) -> None:
+    from piezo_bench.bench.csvio import read_columns, write_columns
+    from piezo_bench.core import SineExcitation, simulate_utm
+
+    lab = simulate_utm(SineExcitation(1000.0, 2.0), 3.0).signals  # stands in for a lab recording
+    csv = tmp_path / 'lab.csv'
+    write_columns(
+        csv,
+        {
+            'time_s': lab['time'],
+            'force_N': lab['force'],
+            'displacement_m': lab['displacement'],
+            'voltage_V': lab['voltage'],
+            'current_A': lab['current'],
+        },
+    )
+    bag = tmp_path / 'lab_bag'
+    result = _cli('import', str(csv), '--out', str(bag), '--period-s', '0.5')
+    assert result.returncode == 0, result.stderr
+    assert '3001 samples at 1000 Hz' in result.stdout
+    report = _cli('report', str(bag))
+    assert report.returncode == 0, report.stderr
+    assert 'measured' in report.stdout
+    out = tmp_path / 'back.csv'
+    assert _cli('export', str(bag), '--csv', str(out)).returncode == 0
+    back = read_columns(out, ('time_s', 'measured_displacement', 'measured_voltage', 'measured_velocity'))
+    np.testing.assert_allclose(back['measured_displacement'], lab['displacement'], rtol=1e-15)
+    np.testing.assert_allclose(back['measured_voltage'], lab['voltage'], rtol=1e-15)
+    # the velocity is derived as the lab did: the same chain applied to the ideal stroke
+    np.testing.assert_allclose(back['measured_velocity'][1500:], lab['velocity'][1500:], rtol=0.05, atol=2e-6)
+
+
+def test_import_refuses_a_non_uniform_time_base(tmp_path: Path) -> None:
+    csv = tmp_path / 'jitter.csv'
+    csv.write_text('time_s,force_N\n0.0,1.0\n0.001,2.0\n0.002,3.0\n0.0045,4.0\n0.0055,5.0\n')
+    result = _cli('import', str(csv), '--out', str(tmp_path / 'bag'))
+    assert result.returncode == 2
+    assert f'{csv}: line 5: not uniformly sampled' in result.stderr
+    assert not (tmp_path / 'bag').exists()  # nothing half-written

@@ -63,7 +63,22 @@ def build_parser() -> argparse.ArgumentParser:
     report = sub.add_parser('report', help="a bag's paper-style tables, and its plots as PNG with --out")
     report.add_argument('bag', type=Path, help='the bag folder')
     report.add_argument('--out', type=Path, default=None, help='folder for the PNG plots')
+    lab = sub.add_parser('import', help='turn a lab measurement (CSV, SI units) into a bag')
+    lab.add_argument('csv', type=Path, help='CSV with time_s and any of force_N, displacement_m, voltage_V, current_A')
+    lab.add_argument('--out', type=Path, required=True, help='the bag folder to write (must not exist)')
+    lab.add_argument('--period-s', type=float, default=None, help='excitation period, for per-cycle figures')
     return parser
+
+
+def _command_import(args: argparse.Namespace) -> int:
+    from .lab_import import import_measurement
+
+    summary = import_measurement(args.csv, args.out, period_s=args.period_s)
+    print(
+        f'{args.out}: {summary["samples"]} samples at {summary["sample_rate_hz"]:g} Hz '
+        f'({", ".join(summary["channels"])}) in {summary["frames"]} frames'  # type: ignore[arg-type]
+    )
+    return 0
 
 
 def _command_report(args: argparse.Namespace) -> int:
@@ -184,6 +199,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _command_export(args)
         if args.command == 'report':
             return _command_report(args)
+        if args.command == 'import':
+            return _command_import(args)
     except (ParameterError, InputFileError, BenchError, BagError) as exc:
         print(f'piezo-bench: error: {exc}', file=sys.stderr)
         return 2

@@ -46,7 +46,8 @@ def format_utm_table(report: Mapping[str, Any], force_kn: float, load_kohm: floa
         if not fig:
             continue
         lines.append(
-            f'{kind:<10} {force_kn:>7.2f} {load_kohm:>9.2f} {_fmt(fig.get("E_ele_J"), 1e3, 4):>11} '
+            f'{kind:<10} {_fmt(force_kn, 1.0, 2):>7} {_fmt(load_kohm, 1.0, 2):>9} '
+            f'{_fmt(fig.get("E_ele_J"), 1e3, 4):>11} '
             f'{_fmt(fig.get("P_ele_peak_W"), 1e3, 4):>12} {_fmt(fig.get("E_mec_in_J"), 1e3, 3):>14} '
             f'{_fmt(fig.get("P_mec_peak_W"), 1e3, 3):>12} {_fmt(fig.get("eta_P"), 1e2, 3):>10} '
             f'{fig.get("cycles", "-")!s:>7}'

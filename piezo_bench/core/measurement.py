@@ -91,6 +91,22 @@ class MeasurementChain:
         self.clipped_total[name] += n_clipped
         return sampled / self.volts_per_unit[name]
 
+    def condition(self, force: FloatArray, stroke: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The lab's processing of sampled force and stroke: the filtered force and the velocity
+        (backward difference of the stroke, then the low-pass), state carried across frames."""
+        f_m = np.asarray(force, dtype=np.float64)
+        x_m = np.asarray(stroke, dtype=np.float64)
+        if not x_m.size:
+            return np.zeros(0), np.zeros(0)
+        previous = x_m[0] if self._last_stroke is None else self._last_stroke
+        raw_velocity = np.diff(np.concatenate([[previous], x_m])) / self.sample_period_s
+        self._last_stroke = float(x_m[-1])
+        if self._force_state is None:
+            self._force_state = self._zi_unit * f_m[0]  # settled on the first reading
+        f_filtered, self._force_state = scipy.signal.lfilter(self._b, self._a, f_m, zi=self._force_state)
+        velocity, self._velocity_state = scipy.signal.lfilter(self._b, self._a, raw_velocity, zi=self._velocity_state)
+        return np.asarray(f_filtered), np.asarray(velocity)
+
     def process(
         self, force: FloatArray, displacement: FloatArray, voltage: FloatArray, current: FloatArray
     ) -> MeasuredFrame:
@@ -101,22 +117,11 @@ class MeasurementChain:
         v_m = self._channel('voltage', voltage, clipped)
         sense = self._channel('sense', current, clipped) * self.volts_per_unit['sense']
         i_m = sense / self.volts_per_unit['sense']
-        if x_m.size:
-            previous = x_m[0] if self._last_stroke is None else self._last_stroke
-            raw_velocity = np.diff(np.concatenate([[previous], x_m])) / self.sample_period_s
-            self._last_stroke = float(x_m[-1])
-            if self._force_state is None:
-                self._force_state = self._zi_unit * f_m[0]  # settled on the first reading
-            f_filtered, self._force_state = scipy.signal.lfilter(self._b, self._a, f_m, zi=self._force_state)
-            velocity, self._velocity_state = scipy.signal.lfilter(
-                self._b, self._a, raw_velocity, zi=self._velocity_state
-            )
-        else:
-            f_filtered = velocity = np.zeros(0)
+        f_filtered, velocity = self.condition(f_m, x_m)
         return MeasuredFrame(
-            force=np.asarray(f_filtered),
+            force=f_filtered,
             displacement=x_m,
-            velocity=np.asarray(velocity),
+            velocity=velocity,
             voltage=v_m,
             current=i_m,
             sense_voltage=sense,
