@@ -67,7 +67,21 @@ def build_parser() -> argparse.ArgumentParser:
     lab.add_argument('csv', type=Path, help='CSV with time_s and any of force_N, displacement_m, voltage_V, current_A')
     lab.add_argument('--out', type=Path, required=True, help='the bag folder to write (must not exist)')
     lab.add_argument('--period-s', type=float, default=None, help='excitation period, for per-cycle figures')
+    paper = sub.add_parser('paper', help="run the sweeps behind the paper's tables and print them beside its values")
+    paper.add_argument('--quick', action='store_true', help='fewer cycles and seeds')
+    paper.add_argument('--out', type=Path, default=Path('runs/paper'), help='folder for the efficiency maps PNG')
     return parser
+
+
+def _command_paper(args: argparse.Namespace) -> int:
+    import time
+
+    from .paper import run_paper
+
+    started = time.perf_counter()
+    print(run_paper(args.quick, args.out))
+    print(f'paper sweep done in {time.perf_counter() - started:.1f} s')
+    return 0
 
 
 def _command_import(args: argparse.Namespace) -> int:
@@ -201,6 +215,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _command_report(args)
         if args.command == 'import':
             return _command_import(args)
+        if args.command == 'paper':
+            return _command_paper(args)
     except (ParameterError, InputFileError, BenchError, BagError) as exc:
         print(f'piezo-bench: error: {exc}', file=sys.stderr)
         return 2
