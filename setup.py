@@ -6,7 +6,18 @@ from setuptools import find_packages, setup
 
 PACKAGE = 'piezo_bench'
 
-NODES = []
+# one executable per node, installed into lib/piezo_bench (colcon) or the venv's bin (pip)
+NODES = [
+    'road_generator',
+    'utm',
+    'quarter_car',
+    'transducer',
+    'harvester',
+    'daq',
+    'efficiency_monitor',
+    'recorder',
+    'player',
+]
 
 setup(
     name=PACKAGE,

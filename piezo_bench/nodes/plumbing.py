@@ -214,7 +214,7 @@ def declare_dataclass(
     try:
         return cls(**kwargs)
     except ParameterError as exc:
-        msg = f'invalid parameter in {prefix or cls.__name__}: {exc}'
+        msg = f'invalid parameter in {prefix.rstrip(".") or cls.__name__}: {exc}'
         raise NodeStartupError(msg) from exc
 
 
