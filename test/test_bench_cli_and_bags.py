@@ -298,3 +298,37 @@ def test_import_refuses_a_non_uniform_time_base(tmp_path: Path) -> None:
     assert result.returncode == 2
     assert f'{csv}: line 5: not uniformly sampled' in result.stderr
     assert not (tmp_path / 'bag').exists()  # nothing half-written
+
+
+@pytest.mark.parametrize(
+    ('scenario_args', 'topic'),
+    [(['road', '--duration-s', '4', '--seed', '3'], '/road/height'), (['utm', '--duration-s', '2'], '/stack/force')],
+)
+def test_replaying_a_bag_reproduces_its_run_exactly(
+    ros_env: dict[str, str], tmp_path: Path, scenario_args: list[str], topic: str
+) -> None:
+    bag = tmp_path / 'original'
+    first, second = tmp_path / 'first.json', tmp_path / 'second.json'
+    domain = ['--domain-id', os.environ['ROS_DOMAIN_ID']]
+    run = _cli('run', *scenario_args, '--bag', str(bag), '--report-json', str(first), *domain, env=ros_env)
+    assert run.returncode == 0, run.stderr
+    replay = _cli('replay', str(bag), '--topics', topic, '--report-json', str(second), *domain, env=ros_env)
+    assert replay.returncode == 0, replay.stderr
+    assert f'replay of {bag} ({topic})' in replay.stdout
+    a, b = json.loads(first.read_text()), json.loads(second.read_text())
+    for key in ('ideal', 'measured', 'energy_balance', 'samples'):
+        assert a[key] == b[key], key
+
+
+def test_replay_refuses_a_bag_without_a_source_topic(tmp_path: Path) -> None:
+    from piezo_bench.bag import SplitBagWriter
+
+    bag = tmp_path / 'nothing'
+    writer = SplitBagWriter(bag)
+    writer.close()
+    result = _cli('replay', str(bag))
+    assert result.returncode == 2
+    assert 'records no /road/height or /stack/force frames to replay' in result.stderr
+    wrong = _cli('replay', str(bag), '--topics', '/stack/voltage')
+    assert wrong.returncode == 2
+    assert 'one source topic' in wrong.stderr

@@ -12,6 +12,7 @@ from pathlib import Path
 from ..bag import BagError
 from ..core import ParameterError
 from .csvio import InputFileError, write_columns
+from .runner import SOURCES as SOURCE_OF
 from .runner import BenchError, BenchRunner
 from .scenario import RunConfig, json_safe, report_dict, run_inprocess
 from .tables import format_report
@@ -70,7 +71,76 @@ def build_parser() -> argparse.ArgumentParser:
     paper = sub.add_parser('paper', help="run the sweeps behind the paper's tables and print them beside its values")
     paper.add_argument('--quick', action='store_true', help='fewer cycles and seeds')
     paper.add_argument('--out', type=Path, default=Path('runs/paper'), help='folder for the efficiency maps PNG')
+    replay = sub.add_parser('replay', help='drive a fresh bench from a bag (its road, or its force)')
+    replay.add_argument('bag', type=Path, help='the bag folder to replay')
+    replay.add_argument('--topics', nargs='+', default=None, help='the source topic: /road/height or /stack/force')
+    replay.add_argument('--record', type=Path, default=None, help='record the replay into this new bag')
+    replay.add_argument('--report-json', type=Path, default=None, help='write the report as JSON here')
+    replay.add_argument('--domain-id', type=int, default=None, help='ROS domain of the node bench (default: random)')
+    replay.add_argument('--timeout-s', type=float, default=10.0, help='a node silent this long fails the run [s]')
+    replay.add_argument('--log-dir', type=Path, default=None, help='node logs (default: a temporary folder)')
     return parser
+
+
+def _replay_config(stored: dict[str, object], topic: str) -> RunConfig:
+    """The run a bag recorded, as a `RunConfig` (an imported measurement replays as a UTM run)."""
+    import dataclasses
+
+    fields = {f.name for f in dataclasses.fields(RunConfig)}
+    known: dict[str, object] = {k: v for k, v in stored.items() if k in fields and v is not None}
+    known['scenario'] = 'road' if topic == '/road/height' else 'utm'
+    for key in ('road_profile', 'profile'):
+        known.pop(key, None)  # the player is the source; these only described the original one
+    if stored.get('scenario') == 'measurement' or known.get('waveform') == 'profile':
+        known['waveform'] = 'sine'  # the monitor's period is set from the bag below
+    return RunConfig(**known)  # type: ignore[arg-type]
+
+
+def _command_replay(args: argparse.Namespace) -> int:
+    from ..bag import read_frame_topics
+    from ..nodes.player import REPLAYABLE
+    from .report import stored_report_and_config
+
+    topics = args.topics or []
+    if len(topics) > 1 or (topics and topics[0] not in REPLAYABLE):
+        msg = f'replay drives a bench from one source topic: {" or ".join(REPLAYABLE)}'
+        raise ParameterError(msg)
+    if args.record is not None and args.record.exists():
+        msg = f'{args.record}: exists already; the recorder does not overwrite a bag'
+        raise InputFileError(msg)
+    frames = read_frame_topics(args.bag, set(topics or REPLAYABLE))
+    topic = topics[0] if topics else next((t for t in REPLAYABLE if t in frames), '')
+    if topic not in frames:
+        msg = f'{args.bag}: records no {topic or " or ".join(REPLAYABLE)} frames to replay'
+        raise InputFileError(msg)
+    _, stored = stored_report_and_config(args.bag)
+    config = _replay_config(stored, topic)
+    overrides = config.node_overrides()
+    overrides.pop(SOURCE_OF[config.scenario], None)
+    overrides['player'] = {'bag_path': str(args.bag.resolve()), 'topic': topic}
+    if stored.get('scenario') == 'measurement':
+        period = stored.get('period_s')
+        overrides['efficiency_monitor'] = {'period_s': float(period) if period else 0.0}  # type: ignore[arg-type]
+    runner = BenchRunner(
+        config.scenario,
+        overrides,
+        bag=args.record,
+        config_json=json.dumps(json_safe({**config.to_dict(), 'replayed_from': str(args.bag), 'topic': topic})),
+        domain_id=args.domain_id,
+        log_dir=args.log_dir,
+        timeout_s=args.timeout_s,
+        progress=_progress_bar,
+        total_frames=len(frames[topic]),
+        source='player',
+    )
+    outcome = runner.run()
+    report = report_dict(config, 'nodes (replay)', outcome.report, outcome.run_wall_s)
+    print(f'replay of {args.bag} ({topic})')
+    print(format_report(report))
+    if args.report_json is not None:
+        args.report_json.parent.mkdir(parents=True, exist_ok=True)
+        args.report_json.write_text(json.dumps(json_safe(report), indent=2) + '\n', encoding='utf-8')
+    return 0
 
 
 def _command_paper(args: argparse.Namespace) -> int:
@@ -217,6 +287,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _command_import(args)
         if args.command == 'paper':
             return _command_paper(args)
+        if args.command == 'replay':
+            return _command_replay(args)
     except (ParameterError, InputFileError, BenchError, BagError) as exc:
         print(f'piezo-bench: error: {exc}', file=sys.stderr)
         return 2

@@ -15,12 +15,12 @@ import numpy as np
 
 from ..bag import BagError, export_columns, open_reader
 
-__all__ = ['ReportFiles', 'report_bag']
+__all__ = ['ReportFiles', 'report_bag', 'stored_report_and_config']
 
 ReportFiles = list[Path]
 
 
-def _stored_report(bag: Path) -> tuple[dict[str, Any] | None, dict[str, Any]]:
+def stored_report_and_config(bag: Path) -> tuple[dict[str, Any] | None, dict[str, Any]]:
     """The bag's final efficiency report and run configuration, if it recorded them."""
     report = None
     config: dict[str, Any] = {}
@@ -52,7 +52,7 @@ def report_bag(bag: Path, out_dir: Path | None) -> tuple[dict[str, Any] | None, 
     Without a stored final report (an imported measurement, a run cut short) the figures
     are computed from the measured signals the bag holds, as the lab did.
     """
-    report, config = _stored_report(bag)
+    report, config = stored_report_and_config(bag)
     table = export_columns(bag)
     if report is None:
         report = _figures_from_measurements(table, config)

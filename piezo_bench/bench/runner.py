@@ -177,11 +177,13 @@ class BenchRunner:
         window: int = 8,
         progress: Callable[[float], None] | None = None,
         total_frames: int = 0,
+        source: str | None = None,
     ) -> None:
         if scenario not in PIPELINES:
             msg = f'unknown scenario {scenario!r}'
             raise BenchError(msg)
         self.scenario = scenario
+        self.source = source or SOURCES[scenario]  # the player stands in for it in a replay
         self.overrides = overrides
         self.bag = bag
         self.bag_storage = bag_storage
@@ -198,7 +200,7 @@ class BenchRunner:
 
     # ---------------------------------------------------------------------------------------
     def _node_list(self) -> list[str]:
-        names = list(PIPELINES[self.scenario])
+        names = [self.source, *PIPELINES[self.scenario][1:]]
         if self.bag is not None:
             names.append('recorder')
         return names
@@ -223,7 +225,7 @@ class BenchRunner:
         out = []
         for name in self._node_list():
             params: dict[str, Any] = {'use_sim_time': True, 'window': self.window}
-            if name == SOURCES[self.scenario]:
+            if name == self.source:
                 params['sinks'] = sinks
             if name == 'recorder':
                 assert self.bag is not None
