@@ -55,6 +55,11 @@ class _Topic:
     name: str
     msgtype: str
     qos: list[Qos]
+    qos_metadata: list[dict[str, Any]]  # the v9 metadata form, dumped once
+
+
+_YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)  # libyaml when available
+_YAML_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
 
 
 @dataclass
@@ -86,7 +91,9 @@ class SplitBagWriter:
         if msgtype not in jazzy_typestore().types:
             msg = f'unknown message type {msgtype!r} for {name}'
             raise BagError(msg)
-        self._topics[name] = _Topic(name, msgtype, qos)
+        from rosbags.rosbag2.metadata import dump_qos_v9
+
+        self._topics[name] = _Topic(name, msgtype, qos, list(dump_qos_v9(qos)))
 
     def set_custom_data(self, key: str, value: str) -> None:
         self.custom_data[key] = value
@@ -103,9 +110,10 @@ class SplitBagWriter:
         connection = self._connections.get(topic)
         if connection is None:
             spec = self._topics[topic]
-            connection = self._writer.add_connection(
-                spec.name, spec.msgtype, typestore=jazzy_typestore(), offered_qos_profiles=spec.qos
-            )
+            # the QoS goes into the bag's metadata.yaml once (below); handing it to every split's
+            # writer made rosbags dump it with ruamel.yaml per topic and split, the recorder's
+            # largest cost
+            connection = self._writer.add_connection(spec.name, spec.msgtype, typestore=jazzy_typestore())
             self._connections[topic] = connection
         self._writer.write(connection, int(timestamp_ns), raw)
         self._messages_in_split += 1
@@ -146,7 +154,7 @@ class SplitBagWriter:
         self._writer.close()
         self._writer = None
         folder = self._split_dir()
-        info = yaml.safe_load((folder / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        info = yaml.load((folder / 'metadata.yaml').read_text(), Loader=_YAML_LOADER)['rosbag2_bagfile_information']
         (file_name,) = info['relative_file_paths']
         target = f'{self.path.name}_{self._split_index}{Path(file_name).suffix}'
         os.replace(folder / file_name, self.path / target)
@@ -167,7 +175,10 @@ class SplitBagWriter:
                 if name in topics:
                     topics[name]['message_count'] += item['message_count']
                 else:
-                    topics[name] = {'message_count': item['message_count'], 'topic_metadata': item['topic_metadata']}
+                    meta = dict(item['topic_metadata'])
+                    if name in self._topics:
+                        meta['offered_qos_profiles'] = self._topics[name].qos_metadata
+                    topics[name] = {'message_count': item['message_count'], 'topic_metadata': meta}
         for name, spec in self._topics.items():  # topics that got no message yet still appear
             if name not in topics:
                 topics[name] = {
@@ -176,7 +187,7 @@ class SplitBagWriter:
                         'name': name,
                         'type': spec.msgtype,
                         'serialization_format': 'cdr',
-                        'offered_qos_profiles': [],
+                        'offered_qos_profiles': spec.qos_metadata,
                         'type_description_hash': jazzy_typestore().hash_rihs01(spec.msgtype),
                     },
                 }
@@ -204,7 +215,7 @@ class SplitBagWriter:
             }
         }
         tmp = self.path / '.metadata.yaml.tmp'
-        tmp.write_text(yaml.safe_dump(metadata, sort_keys=False))
+        tmp.write_text(yaml.dump(metadata, Dumper=_YAML_DUMPER, sort_keys=False))
         os.replace(tmp, self.path / 'metadata.yaml')
 
 

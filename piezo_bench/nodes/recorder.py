@@ -62,7 +62,7 @@ class RecorderNode(BenchNode):
         bag_path = str(self._declare('bag_path', '', 'folder of the bag to write (must not exist)'))
         storage = str(self._declare('storage', 'mcap', 'mcap or sqlite3'))
         self.split_frames = int(
-            self._declare('split_frames', 50, 'frames per split file (bounds a crash loss)', (1, 10**6))
+            self._declare('split_frames', 100, 'frames per split file (bounds a crash loss)', (1, 10**6))
         )
         default_topics = [t for t in TOPICS if t not in _EVENTS]  # the runner's plumbing is left out
         topics = [str(t) for t in self._declare('topics', default_topics, 'topics to record')]
