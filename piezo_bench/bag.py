@@ -110,10 +110,11 @@ class SplitBagWriter:
         connection = self._connections.get(topic)
         if connection is None:
             spec = self._topics[topic]
-            # the QoS goes into the bag's metadata.yaml once (below); handing it to every split's
-            # writer made rosbags dump it with ruamel.yaml per topic and split, the recorder's
-            # largest cost
-            connection = self._writer.add_connection(spec.name, spec.msgtype, typestore=jazzy_typestore())
+            # the QoS must be the split's own too: rosbags matches a storage file's channels
+            # against metadata.yaml, QoS included
+            connection = self._writer.add_connection(
+                spec.name, spec.msgtype, typestore=jazzy_typestore(), offered_qos_profiles=spec.qos
+            )
             self._connections[topic] = connection
         self._writer.write(connection, int(timestamp_ns), raw)
         self._messages_in_split += 1
