@@ -332,3 +332,26 @@ def test_replay_refuses_a_bag_without_a_source_topic(tmp_path: Path) -> None:
     wrong = _cli('replay', str(bag), '--topics', '/stack/voltage')
     assert wrong.returncode == 2
     assert 'one source topic' in wrong.stderr
+
+
+def test_the_inprocess_engine_leaves_the_same_kind_of_bag(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """--engine inprocess --bag writes the topics the nodes record: report, export, replay read it."""
+    bag = tmp_path / 'inprocess'
+    first = tmp_path / 'first.json'
+    run = _cli(
+        'run', 'utm', '--duration-s', '2', '--engine', 'inprocess', '--bag', str(bag), '--report-json', str(first)
+    )
+    assert run.returncode == 0, run.stderr
+    assert f'bag written to {bag}' in run.stdout
+    report = _cli('report', str(bag))
+    assert report.returncode == 0, report.stderr
+    assert 'Tables 1-4 style' in report.stdout
+    assert _cli('export', str(bag), '--csv', str(tmp_path / 'x.csv')).returncode == 0
+    second = tmp_path / 'second.json'
+    replay = _cli(
+        'replay', str(bag), '--report-json', str(second), '--domain-id', os.environ['ROS_DOMAIN_ID'], env=ros_env
+    )
+    assert replay.returncode == 0, replay.stderr
+    a, b = json.loads(first.read_text()), json.loads(second.read_text())
+    for name in ('P_ele_W', 'P_mec_net_W', 'P_mec_in_W', 'eta_P'):
+        assert b['ideal'][name] == pytest.approx(a['ideal'][name], rel=1e-12), name

@@ -252,7 +252,21 @@ def _run_nodes(config: RunConfig, args: argparse.Namespace) -> dict[str, object]
 def _command_run(args: argparse.Namespace) -> int:
     config = _config_from_args(args)
     if args.engine == 'inprocess':
-        _, report = run_inprocess(config)
+        if args.bag is not None and args.bag.exists():
+            msg = f'{args.bag}: exists already; not overwriting a bag'
+            raise InputFileError(msg)
+        result, report = run_inprocess(config)
+        if args.bag is not None:
+            from .result_bag import write_result_bag
+
+            write_result_bag(
+                args.bag,
+                result.signals,
+                json_safe(result.report.to_dict()),
+                json_safe(config.to_dict()),
+                config.frame_size,
+            )
+            report['bag'] = str(args.bag)
     else:
         report = _run_nodes(config, args)
     print(format_report(report))
