@@ -95,8 +95,8 @@ def _finish(
     for name in PORT_SIGNALS:
         signals[name] = frame.output(name)
     signals['stored_energy'] = frame.stored_energy
-    for m, flow in enumerate(('step_mechanical_J', 'step_electrical_J', 'step_damping_J')):
-        signals[flow] = frame.energy[:, m]  # exact energy of the interval ending at each sample
+    for index, flow in enumerate(('step_mechanical_J', 'step_electrical_J', 'step_damping_J')):
+        signals[flow] = frame.energy[:, index]  # exact energy of the interval ending at each sample
     signals['step_hysteresis_J'] = frame.dissipated
     signals['hysteresis_voltage'] = frame.hysteresis_voltage
     signals['terminal_charge'] = frame.terminal_charge
