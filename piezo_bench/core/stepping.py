@@ -102,9 +102,11 @@ class StepSimulator:
     substeps : int
         Exact sub-steps per sample interval (the known inputs are interpolated linearly,
         ``v_h`` is solved at every sub-step).
+    energies : bool
+        Integrate the energy flows exactly (``False``: the frame's ``energy`` stays zero).
     """
 
-    def __init__(self, model: CoupledModel, sample_period_s: float, substeps: int = 1) -> None:
+    def __init__(self, model: CoupledModel, sample_period_s: float, substeps: int = 1, energies: bool = True) -> None:
         if not isinstance(substeps, int) or substeps < 1:
             msg = f'substeps must be a positive integer, got {substeps!r}'
             raise ParameterError(msg)
@@ -114,7 +116,8 @@ class StepSimulator:
         self.model = model
         self.sample_period_s = float(sample_period_s)
         self.substeps = substeps
-        disc = discretise_foh(model.system, self.sample_period_s / substeps, list(model.energy_weights))
+        weights = list(model.energy_weights) if energies else []  # predictions need no energy integrals
+        disc = discretise_foh(model.system, self.sample_period_s / substeps, weights)
         self._transition = np.ascontiguousarray(disc.transition[: model.system.n_states])
         self._charge_row = np.ascontiguousarray(model.charge_row @ disc.integral)
         self._forms = disc.quadratic_forms
