@@ -355,3 +355,34 @@ def test_the_inprocess_engine_leaves_the_same_kind_of_bag(ros_env: dict[str, str
     a, b = json.loads(first.read_text()), json.loads(second.read_text())
     for name in ('P_ele_W', 'P_mec_net_W', 'P_mec_in_W', 'eta_P'):
         assert b['ideal'][name] == pytest.approx(a['ideal'][name], rel=1e-12), name
+
+
+def test_identify_reads_bags_reports_and_writes_the_transducer_yaml(tmp_path: Path) -> None:
+    bags = []
+    for force in ('0.5', '1.0', '1.5'):
+        bag = tmp_path / f'utm_{force}'
+        run = _cli('run', 'utm', '--force-kn', force, '--cycles', '6', '--engine', 'inprocess', '--bag', str(bag))
+        assert run.returncode == 0, run.stderr
+        bags.append(bag)
+    out = tmp_path / 'fitted.yaml'
+    result = _cli('identify', str(bags[0]), str(bags[1]), '--validate', str(bags[2]), '--out', str(out))
+    assert result.returncode == 0, result.stderr
+    assert 'b ' in result.stdout
+    assert 'not determined by these data' in result.stdout
+    assert 'validation' in result.stdout
+    stack = yaml.safe_load(out.read_text())['transducer']['ros__parameters']['stack']
+    assert stack['coupling_n_per_v'] == pytest.approx(10.698, rel=0.01)
+    assert sum(stack['hysteresis']['slopes_f']) == pytest.approx(4.3e-6, rel=0.02)
+    assert stack['damping_n_s_per_m'] == pytest.approx(885.6)  # kept at the datasheet value
+
+
+def test_identify_needs_a_current(tmp_path: Path) -> None:
+    csv = tmp_path / 'no_current.csv'
+    t = np.arange(2000) * 1e-3
+    csv.write_text('time_s,force_N,displacement_m\n' + ''.join(f'{a},{500.0 + 100 * np.sin(a)},{1e-6}\n' for a in t))
+    bag = tmp_path / 'bag'
+    assert _cli('import', str(csv), '--out', str(bag)).returncode == 0
+    result = _cli('identify', str(bag), '--load-kohm', '51.43')
+    assert result.returncode == 2
+    assert 'identification needs stroke and current' in result.stderr
+    assert 'Traceback' not in result.stderr

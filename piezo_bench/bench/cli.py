@@ -79,7 +79,23 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument('--domain-id', type=int, default=None, help='ROS domain of the node bench (default: random)')
     replay.add_argument('--timeout-s', type=float, default=10.0, help='a node silent this long fails the run [s]')
     replay.add_argument('--log-dir', type=Path, default=None, help='node logs (default: a temporary folder)')
+    ident = sub.add_parser('identify', help="fit the stack's parameters to UTM runs (eq. 17)")
+    ident.add_argument('bags', type=Path, nargs='+', help='bags with /stack/force and /daq/measured')
+    ident.add_argument('--validate', type=Path, nargs='*', default=[], help='held-out bags to check the fit on')
+    ident.add_argument('--operators', type=int, default=3, help='number of play operators')
+    ident.add_argument('--fit', default='b,T,r,w', help='what to fit, from b, T, r, w, C, k')
+    ident.add_argument('--load-kohm', type=float, default=None, help='load resistance, if the bags do not say')
+    ident.add_argument('--out', type=Path, default=None, help='write the parameters as a transducer YAML')
+    ident.add_argument('--plot', type=Path, default=None, help='folder for the measured-vs-model plot')
     return parser
+
+
+def _command_identify(args: argparse.Namespace) -> int:
+    from .identify_cli import run_identify
+
+    fit = tuple(part.strip() for part in args.fit.split(',') if part.strip())
+    print(run_identify(args.bags, args.validate, args.operators, fit, args.out, args.plot, args.load_kohm))
+    return 0
 
 
 def _replay_config(stored: dict[str, object], topic: str) -> RunConfig:
@@ -303,6 +319,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _command_paper(args)
         if args.command == 'replay':
             return _command_replay(args)
+        if args.command == 'identify':
+            return _command_identify(args)
     except (ParameterError, InputFileError, BenchError, BagError) as exc:
         print(f'piezo-bench: error: {exc}', file=sys.stderr)
         return 2
