@@ -11,6 +11,7 @@ of the bench's figures are shown. Efficiency maps as in Fig. 10-12 go to a PNG.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -127,28 +128,41 @@ def sweep(quick: bool, workers: int | None = None) -> Sweep:
     return step, sine, roads
 
 
+def _utm_table(
+    title: str,
+    key_header: str,
+    key_text: Callable[[tuple[float, ...]], str],
+    paper: dict[tuple[float, ...], tuple[float, ...]],
+    ours: dict[tuple[float, ...], dict[str, Any]],
+) -> list[str]:
+    """One of Tables 1-4: per-cycle energies and peaks, the bench's measured figures beside the paper's."""
+    names = ('E_ele mJ', 'P_ele^ mW', 'E_mec mJ', 'P_mec^ mW')
+    lines = [title, f'{key_header} | ' + ' | '.join(f'{name + " bench/paper":>23}' for name in names)]
+    for key, published in paper.items():
+        m = ours[key]['measured']
+        figures = (m['E_ele_J'] * 1e3, m['P_ele_peak_W'] * 1e3, m['E_mec_in_J'] * 1e3, m['P_mec_peak_W'] * 1e3)
+        lines.append(f'{key_text(key)} | {_cells(figures, published)}')
+    return lines
+
+
 def run_paper(quick: bool, out: Path | None, workers: int | None = None) -> str:
     """Run every sweep; return the printed tables; write the maps PNG into ``out``."""
     step, sine, roads = sweep(quick, workers)
-    lines = ['Tables 1 and 2: step excitation (bench: measured figures; paper: lab)']
-    lines.append(
-        f'{"F kN":>5} {"R kOhm":>7} | '
-        + ' | '.join(f'{name + " bench/paper":>23}' for name in ('E_ele mJ', 'P_ele^ mW', 'E_mec mJ', 'P_mec^ mW'))
+    lines = _utm_table(
+        'Tables 1 and 2: step excitation (bench: measured figures; paper: lab)',
+        f'{"F kN":>5} {"R kOhm":>7}',
+        lambda key: f'{key[0]:5.2f} {key[1]:7.2f}',
+        PAPER['step'],
+        step,
     )
-    for key, paper in PAPER['step'].items():
-        m = step[key]['measured']
-        ours = (m['E_ele_J'] * 1e3, m['P_ele_peak_W'] * 1e3, m['E_mec_in_J'] * 1e3, m['P_mec_peak_W'] * 1e3)
-        lines.append(f'{key[0]:5.2f} {key[1]:7.2f} | {_cells(ours, paper)}')
     lines.append('')
-    lines.append('Tables 3 and 4: sine excitation at 51.43 kOhm (bench: measured figures; paper: lab)')
-    lines.append(
-        f'{"f Hz":>5} {"F kN":>5} | '
-        + ' | '.join(f'{name + " bench/paper":>23}' for name in ('E_ele mJ', 'P_ele^ mW', 'E_mec mJ', 'P_mec^ mW'))
+    lines += _utm_table(
+        'Tables 3 and 4: sine excitation at 51.43 kOhm (bench: measured figures; paper: lab)',
+        f'{"f Hz":>5} {"F kN":>5}',
+        lambda key: f'{key[0]:5.1f} {key[1]:5.2f}',
+        PAPER['sine'],
+        sine,
     )
-    for key, paper in PAPER['sine'].items():
-        m = sine[key]['measured']
-        ours = (m['E_ele_J'] * 1e3, m['P_ele_peak_W'] * 1e3, m['E_mec_in_J'] * 1e3, m['P_mec_peak_W'] * 1e3)
-        lines.append(f'{key[0]:5.1f} {key[1]:5.2f} | {_cells(ours, paper)}')
     lines.append('')
     lines.append(f'Table 8: quarter car at 50 km/h, mean of {len(roads[0])} seeds (bench: ideal / measured; paper)')
     lines.append(f'{"class":>5} | {"P_ele mW":>30} | {"P_mec mW":>30} | {"eta_NP %":>30}')
