@@ -248,7 +248,6 @@ def identify(
     at_bound = [names[j] for j in all_free if min(theta_fit[j] - lower[j], upper[j] - theta_fit[j]) < 0.01]
     undetermined = list(dict.fromkeys(undetermined + at_bound))
     theta_final = theta_fit.copy()
-    best = first
     if undetermined:
         held = [names.index(n) for n in undetermined]
         free = [j for j in all_free if j not in held]
@@ -258,7 +257,6 @@ def identify(
             refit = solve(free, base_theta)
             assert refit is not None
             base_theta[free] = refit.x  # type: ignore[attr-defined]
-            best = refit
         theta_final = base_theta
     jac = jacobian(theta_final)
     cost = float(np.sum(residuals(theta_final) ** 2))
@@ -270,7 +268,6 @@ def identify(
     for name in undetermined:
         relative_std[names.index(name)] = math.inf
     values = np.exp(theta_final)
-    del best
     return IdentificationResult(
         params=_with(base, dict(zip(names, values, strict=True))),
         names=tuple(names),

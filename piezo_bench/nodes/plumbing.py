@@ -7,8 +7,6 @@ the source was allowed to send.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import os
 import signal
 import sys
@@ -372,39 +370,3 @@ def _executor() -> Any:
         from rclpy.executors import SingleThreadedExecutor
 
         return SingleThreadedExecutor()
-
-
-def as_json_number(value: float) -> float | None:
-    return value if math.isfinite(value) else None
-
-
-def dataclass_dict(obj: Any) -> dict[str, Any]:
-    return dataclasses.asdict(obj)
-
-
-class FrameJoiner:
-    """Collects frames of several topics and hands them over in sequence order, complete.
-
-    ``on_complete(sequence, frames_by_topic)`` is called for 0, 1, 2, ... as soon as every
-    topic has delivered that sequence number, whatever the arrival order.
-    """
-
-    def __init__(self, topics: tuple[str, ...], on_complete: Callable[[int, dict[str, Frame]], None]) -> None:
-        self.topics = topics
-        self._pending: dict[str, dict[int, Frame]] = {t: {} for t in topics}
-        self._on_complete = on_complete
-        self.next_sequence = 0
-
-    def add(self, topic: str, frame: Frame) -> None:
-        if frame.sequence < self.next_sequence:
-            return  # a transient-local replay of a frame already handled
-        self._pending[topic][frame.sequence] = frame
-        while all(self.next_sequence in self._pending[t] for t in self.topics):
-            seq = self.next_sequence
-            frames = {t: self._pending[t].pop(seq) for t in self.topics}
-            self.next_sequence += 1
-            self._on_complete(seq, frames)
-
-    @property
-    def backlog(self) -> int:
-        return max((len(p) for p in self._pending.values()), default=0)
