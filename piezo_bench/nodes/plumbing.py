@@ -370,3 +370,31 @@ def _executor() -> Any:
         from rclpy.executors import SingleThreadedExecutor
 
         return SingleThreadedExecutor()
+
+
+class FrameJoiner:
+    """Collects frames of several topics and hands them over in sequence order, complete.
+
+    ``on_complete(sequence, frames_by_topic)`` is called for 0, 1, 2, ... as soon as every
+    topic has delivered that sequence number, whatever the arrival order.
+    """
+
+    def __init__(self, topics: tuple[str, ...], on_complete: Callable[[int, dict[str, Frame]], None]) -> None:
+        self.topics = topics
+        self._pending: dict[str, dict[int, Frame]] = {t: {} for t in topics}
+        self._on_complete = on_complete
+        self.next_sequence = 0
+
+    def add(self, topic: str, frame: Frame) -> None:
+        if frame.sequence < self.next_sequence:
+            return  # a transient-local replay of a frame already handled
+        self._pending[topic][frame.sequence] = frame
+        while all(self.next_sequence in self._pending[t] for t in self.topics):
+            seq = self.next_sequence
+            frames = {t: self._pending[t].pop(seq) for t in self.topics}
+            self.next_sequence += 1
+            self._on_complete(seq, frames)
+
+    @property
+    def backlog(self) -> int:
+        return max((len(p) for p in self._pending.values()), default=0)
