@@ -230,3 +230,21 @@ def energy_balance(signals: IdealSignals, stored_change_j: float) -> EnergyBalan
         residual_J=residual,
         relative_residual=_ratio(abs(residual), losses),
     )
+
+
+def efficiency_report(
+    ideal: IdealSignals, measured: MeasuredSignals | None, period_s: float | None, stored_energy_j: FloatArray
+) -> EfficiencyReport:
+    """The whole report of a run: ideal and measured figures and the energy balance.
+
+    ``stored_energy_j`` is the stack's stored energy at every sample [J].
+    """
+    stored = np.asarray(stored_energy_j, dtype=np.float64)
+    return EfficiencyReport(
+        duration_s=(stored.size - 1) * ideal.sample_period_s,
+        samples=int(stored.size),
+        period_s=period_s,
+        ideal=ideal_figures(ideal, period_s),
+        measured=None if measured is None else measured_figures(measured, period_s),
+        energy_balance=energy_balance(ideal, float(stored[-1] - stored[0])),
+    )

@@ -15,14 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .efficiency import (
-    EfficiencyReport,
-    IdealSignals,
-    MeasuredSignals,
-    energy_balance,
-    ideal_figures,
-    measured_figures,
-)
+from .efficiency import EfficiencyReport, IdealSignals, MeasuredSignals, efficiency_report
 from .errors import ParameterError, require_positive
 from .measurement import MeasurementChain
 from .params import DaqParams, LoadParams, QuarterCarParams, RoadParams, TransducerParams
@@ -115,16 +108,9 @@ def _finish(
         m = chain.process(signals['force'], signals['displacement'], signals['voltage'], signals['current'])
         for name in PORT_SIGNALS:
             signals[f'measured_{name}'] = getattr(m, name)
-        measured = measured_figures(MeasuredSignals(h, m.force, m.velocity, m.voltage, m.current), period_s)
+        measured = MeasuredSignals(h, m.force, m.velocity, m.voltage, m.current)
         parameters['adc_clipped_samples'] = dict(chain.clipped_total)
-    report = EfficiencyReport(
-        duration_s=(len(frame) - 1) * h,
-        samples=len(frame),
-        period_s=period_s,
-        ideal=ideal_figures(ideal, period_s),
-        measured=measured,
-        energy_balance=energy_balance(ideal, float(frame.stored_energy[-1] - frame.stored_energy[0])),
-    )
+    report = efficiency_report(ideal, measured, period_s, frame.stored_energy)
     return SimulationResult(
         scenario=scenario,
         sample_period_s=h,

@@ -15,14 +15,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import String, UInt64
 
-from ..core.efficiency import (
-    EfficiencyReport,
-    IdealSignals,
-    MeasuredSignals,
-    energy_balance,
-    ideal_figures,
-    measured_figures,
-)
+from ..core.efficiency import IdealSignals, MeasuredSignals, efficiency_report
 from ..frames import Frame
 from .plumbing import BenchNode, FrameJoiner, event_qos, latched_qos, run_node
 
@@ -129,21 +122,10 @@ class EfficiencyMonitorNode(BenchNode):
         )
         measured = None
         if self.use_measured:
-            measured = measured_figures(
-                MeasuredSignals(
-                    h, data['m_force_N'], data['m_velocity_m_per_s'], data['m_voltage_V'], data['m_current_A']
-                ),
-                self.period_s,
+            measured = MeasuredSignals(
+                h, data['m_force_N'], data['m_velocity_m_per_s'], data['m_voltage_V'], data['m_current_A']
             )
-        stored = data['stored_J']
-        report = EfficiencyReport(
-            duration_s=(stored.size - 1) * h,
-            samples=int(stored.size),
-            period_s=self.period_s,
-            ideal=ideal_figures(ideal, self.period_s),
-            measured=measured,
-            energy_balance=energy_balance(ideal, float(stored[-1] - stored[0])),
-        ).to_dict()
+        report = efficiency_report(ideal, measured, self.period_s, data['stored_J']).to_dict()
         report['harvested_J'] = float(data['energy_J'][-1]) if data['energy_J'].size else 0.0
         return report
 
