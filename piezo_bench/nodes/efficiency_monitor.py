@@ -15,6 +15,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import String, UInt64
 
+from ..bench.scenario import json_safe
 from ..core.efficiency import IdealSignals, MeasuredSignals, efficiency_report
 from ..frames import Frame
 from .plumbing import BenchNode, FrameJoiner, event_qos, latched_qos, run_node
@@ -103,7 +104,7 @@ class EfficiencyMonitorNode(BenchNode):
         if self._report_sent or self._total_frames is None or self.joiner.next_sequence < self._total_frames:
             return
         report = self.build_report()
-        self.report_pub.publish(String(data=json.dumps(_json_safe(report))))
+        self.report_pub.publish(String(data=json.dumps(json_safe(report))))
         self._report_sent = True
         self._publish_live()
         self.get_logger().info('final efficiency report published')
@@ -128,16 +129,6 @@ class EfficiencyMonitorNode(BenchNode):
         report = efficiency_report(ideal, measured, self.period_s, data['stored_J']).to_dict()
         report['harvested_J'] = float(data['energy_J'][-1]) if data['energy_J'].size else 0.0
         return report
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    return value
 
 
 def main(args: list[str] | None = None) -> int:
