@@ -386,3 +386,23 @@ def test_identify_needs_a_current(tmp_path: Path) -> None:
     assert result.returncode == 2
     assert 'identification needs stroke and current' in result.stderr
     assert 'Traceback' not in result.stderr
+
+
+@pytest.mark.parametrize(
+    'args',
+    [
+        ['run', 'utm', '--duration-s', '1'],
+        ['run', 'utm', '--duration-s', '1', '--engine', 'inprocess'],
+    ],
+)
+def test_an_existing_bag_is_never_overwritten(tmp_path: Path, args: list[str]) -> None:
+    bag = tmp_path / 'kept'
+    bag.mkdir()
+    (bag / 'precious.txt').write_text('recorded data')
+    result = _cli(*args, '--bag', str(bag))
+    assert result.returncode == 2
+    assert f'{bag}: exists already; not overwriting a bag' in result.stderr
+    assert (bag / 'precious.txt').read_text() == 'recorded data'
+    replay = _cli('replay', str(bag), '--record', str(bag))
+    assert replay.returncode == 2
+    assert 'exists already' in replay.stderr

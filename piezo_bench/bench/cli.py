@@ -121,9 +121,7 @@ def _command_replay(args: argparse.Namespace) -> int:
     if len(topics) > 1 or (topics and topics[0] not in REPLAYABLE):
         msg = f'replay drives a bench from one source topic: {" or ".join(REPLAYABLE)}'
         raise ParameterError(msg)
-    if args.record is not None and args.record.exists():
-        msg = f'{args.record}: exists already; the recorder does not overwrite a bag'
-        raise InputFileError(msg)
+    _refuse_existing_bag(args.record)
     frames = read_frame_topics(args.bag, set(topics or REPLAYABLE))
     topic = topics[0] if topics else next((t for t in REPLAYABLE if t in frames), '')
     if topic not in frames:
@@ -238,10 +236,14 @@ def _progress_bar(fraction: float) -> None:
     sys.stderr.flush()
 
 
-def _run_nodes(config: RunConfig, args: argparse.Namespace) -> dict[str, object]:
-    if args.bag is not None and args.bag.exists():
-        msg = f'{args.bag}: exists already; the recorder does not overwrite a bag'
+def _refuse_existing_bag(bag: Path | None) -> None:
+    """Fail before anything runs if the bag to write exists: a bag is never overwritten."""
+    if bag is not None and bag.exists():
+        msg = f'{bag}: exists already; not overwriting a bag'
         raise InputFileError(msg)
+
+
+def _run_nodes(config: RunConfig, args: argparse.Namespace) -> dict[str, object]:
     runner = BenchRunner(
         config.scenario,
         config.node_overrides(),
@@ -267,10 +269,8 @@ def _run_nodes(config: RunConfig, args: argparse.Namespace) -> dict[str, object]
 
 def _command_run(args: argparse.Namespace) -> int:
     config = _config_from_args(args)
+    _refuse_existing_bag(args.bag)
     if args.engine == 'inprocess':
-        if args.bag is not None and args.bag.exists():
-            msg = f'{args.bag}: exists already; not overwriting a bag'
-            raise InputFileError(msg)
         result, report = run_inprocess(config)
         if args.bag is not None:
             from .result_bag import write_result_bag
