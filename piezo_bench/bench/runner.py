@@ -18,8 +18,10 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -197,6 +199,7 @@ class BenchRunner:
         self.total_frames = total_frames
         self.nodes: list[NodeProcess] = []
         self.started_at: float | None = None  # when the source got the go signal
+        self._stop_signal: int | None = None
 
     # ---------------------------------------------------------------------------------------
     def _node_list(self) -> list[str]:
@@ -242,15 +245,49 @@ class BenchRunner:
 
     # ---------------------------------------------------------------------------------------
     def run(self) -> RunOutcome:
-        """Start, run and stop the bench; raise `BenchError` naming a node that failed."""
+        """Start, run and stop the bench; raise `BenchError` naming a node that failed.
+
+        SIGINT and SIGTERM (in the main thread) stop it: every node we started is stopped,
+        then `KeyboardInterrupt` is raised from the runner's own loop, not from wherever the
+        signal happened to land.
+        """
+        with self._stop_on_signals():
+            return self._run()
+
+    @contextmanager
+    def _stop_on_signals(self) -> Iterator[None]:
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        previous = {sig: signal.signal(sig, self._request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+
+    def _request_stop(self, signum: int, _frame: object) -> None:
+        self._stop_signal = signum
+
+    def _check_stop(self) -> None:
+        if self._stop_signal is not None:
+            raise KeyboardInterrupt
+
+    def _spin(self, monitor: _GraphMonitor) -> None:
+        monitor.spin(0.05)
+        self._check_stop()
+
+    def _run(self) -> RunOutcome:
         started = time.monotonic()
         self.log_dir.mkdir(parents=True, exist_ok=True)
         env = self._environment()
         self.nodes = self._commands()
-        for node in self.nodes:
-            node.start(env)
-        monitor = _GraphMonitor(self.domain_id, self.config_json, env.get('FASTRTPS_DEFAULT_PROFILES_FILE'))
+        monitor: _GraphMonitor | None = None
         try:
+            for node in self.nodes:
+                node.start(env)
+                self._check_stop()
+            monitor = _GraphMonitor(self.domain_id, self.config_json, env.get('FASTRTPS_DEFAULT_PROFILES_FILE'))
             self._wait_ready(monitor, started)
             go = time.monotonic()
             self.started_at = go
@@ -260,7 +297,8 @@ class BenchRunner:
             run_wall = time.monotonic() - go
         except BaseException:
             self.stop_all()
-            monitor.close()
+            if monitor is not None:
+                monitor.close()
             raise
         codes = self.stop_all()
         monitor.close()
@@ -292,7 +330,7 @@ class BenchRunner:
     def _wait_ready(self, monitor: _GraphMonitor, started: float) -> None:
         names = [n.name for n in self.nodes]
         while True:
-            monitor.spin(0.05)
+            self._spin(monitor)
             self._check_alive()
             if all(monitor.ready.get(name) for name in names):
                 return
@@ -306,7 +344,7 @@ class BenchRunner:
         last_change = time.monotonic()
         last_seen: dict[str, int] = {}
         while monitor.report is None:
-            monitor.spin(0.05)
+            self._spin(monitor)
             self._check_alive()
             now = time.monotonic()
             current = {name: monitor.sequence.get(name, -1) for name in names}
@@ -333,7 +371,7 @@ class BenchRunner:
             return
         deadline = time.monotonic() + self.timeout_s
         while monitor.sequence.get('recorder', -1) < self.total_frames - 1:
-            monitor.spin(0.05)
+            self._spin(monitor)
             self._check_alive()
             if time.monotonic() > deadline:
                 msg = f'node recorder did not record every frame within {self.timeout_s:.0f} s'
