@@ -162,6 +162,20 @@ def _base_type(annotation: Any) -> tuple[type, bool]:
     return annotation, False
 
 
+def _declare_parameter(node: Node, name: str, value: Any, description: str, bounds: tuple[float, float] | None) -> Any:
+    """Declare one read-only parameter (range from ``bounds`` for a float or int); its value."""
+    descriptor = ParameterDescriptor(description=description, read_only=True)
+    if bounds is not None and isinstance(value, float):
+        descriptor.floating_point_range = [FloatingPointRange(from_value=bounds[0], to_value=bounds[1])]
+    elif bounds is not None and isinstance(value, int) and not isinstance(value, bool):
+        descriptor.integer_range = [IntegerRange(from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
+    try:
+        return node.declare_parameter(name, value, descriptor).value
+    except Exception as exc:  # rclpy raises several types for a wrong type or range
+        msg = f'parameter {name}: {exc}'
+        raise NodeStartupError(msg) from exc
+
+
 def declare_dataclass(
     node: Node, cls: type, prefix: str = '', ranges: dict[str, tuple[float, float]] | None = None
 ) -> Any:
@@ -182,15 +196,7 @@ def declare_dataclass(
             kwargs[item.name] = declare_dataclass(node, type(default), f'{name}.', ranges)
             continue
         kind, optional = _base_type(hints[item.name])
-        descriptor = ParameterDescriptor(
-            description=f'{item.name.replace("_", " ")} [{_unit(item.name)}]' + (' (0 = unset)' if optional else ''),
-            read_only=True,
-        )
-        bounds = (ranges or {}).get(item.name)
-        if bounds is not None and kind is float:
-            descriptor.floating_point_range = [FloatingPointRange(from_value=bounds[0], to_value=bounds[1])]
-        elif bounds is not None and kind is int:
-            descriptor.integer_range = [IntegerRange(from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
+        description = f'{item.name.replace("_", " ")} [{_unit(item.name)}]' + (' (0 = unset)' if optional else '')
         if kind is tuple:
             value = [float(v) for v in default]
         elif optional:
@@ -199,11 +205,7 @@ def declare_dataclass(
             value = float(default)
         else:
             value = default
-        try:
-            declared = node.declare_parameter(name, value, descriptor).value
-        except Exception as exc:  # rclpy raises several types for a wrong type or range
-            msg = f'parameter {name}: {exc}'
-            raise NodeStartupError(msg) from exc
+        declared = _declare_parameter(node, name, value, description, (ranges or {}).get(item.name))
         if kind is tuple:
             declared = tuple(float(v) for v in declared)
         elif optional and declared == 0.0:
@@ -239,16 +241,7 @@ class BenchNode(Node):
         self._heartbeat_timer = self.create_timer(min(0.02, self.heartbeat_s), self._beat, clock=self._wall_clock)
 
     def _declare(self, name: str, default: Any, description: str, bounds: tuple[float, float] | None = None) -> Any:
-        descriptor = ParameterDescriptor(description=description, read_only=True)
-        if bounds is not None and isinstance(default, float):
-            descriptor.floating_point_range = [FloatingPointRange(from_value=bounds[0], to_value=bounds[1])]
-        elif bounds is not None and isinstance(default, int) and not isinstance(default, bool):
-            descriptor.integer_range = [IntegerRange(from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
-        try:
-            return self.declare_parameter(name, default, descriptor).value
-        except Exception as exc:
-            msg = f'parameter {name}: {exc}'
-            raise NodeStartupError(msg) from exc
+        return _declare_parameter(self, name, default, description, bounds)
 
     # frames -------------------------------------------------------------------------------
     def frame_publisher(self, topic: str) -> Any:
