@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['HEADER_LENGTH', 'Frame', 'FrameError', 'decode', 'decode_cdr', 'encode_cdr', 'encode_into']
+__all__ = ['HEADER_LENGTH', 'Frame', 'FrameError', 'decode', 'decode_cdr', 'encode_cdr', 'encode_into', 'frame_header']
 
 FloatArray = NDArray[np.float64]
 
@@ -144,8 +144,8 @@ def encode_cdr(frame: Frame) -> bytes:
     return _CDR_HEADER + b''.join(parts)
 
 
-def decode_cdr(raw: bytes | memoryview) -> Frame:
-    """The frame in a serialized ``std_msgs/msg/Float64MultiArray``."""
+def _cdr_layout(raw: bytes | memoryview) -> tuple[memoryview, tuple[str, ...], int, int]:
+    """Check a serialized frame's layout: its body, channel names, sample count, data offset."""
     data = memoryview(raw)
     if len(data) < 8 or bytes(data[:2]) != b'\x00\x01':
         msg = 'not a little-endian CDR message'
@@ -177,15 +177,29 @@ def decode_cdr(raw: bytes | memoryview) -> Frame:
     if count != HEADER_LENGTH + n_channels * n_samples or len(body) < offset + 8 * count:
         msg = f'frame holds {count} values, layout says {HEADER_LENGTH + n_channels * n_samples}'
         raise FrameError(msg)
-    values = np.frombuffer(body, dtype='<f8', count=count, offset=offset).astype(np.float64)
     channels = tuple(dims[0][0].split(',')) if n_channels else ()
     if len(channels) != n_channels:
         msg = f'frame names {len(channels)} channels, layout says {n_channels}'
         raise FrameError(msg)
+    return body, channels, n_samples, offset
+
+
+def frame_header(raw: bytes | memoryview) -> tuple[int, float, float]:
+    """``(sequence, t0_s, period_s)`` of a serialized frame, without decoding its samples."""
+    body, _, _, offset = _cdr_layout(raw)
+    sequence, t0_s, period_s = struct.unpack_from('<3d', body, offset)
+    return int(sequence), float(t0_s), float(period_s)
+
+
+def decode_cdr(raw: bytes | memoryview) -> Frame:
+    """The frame in a serialized ``std_msgs/msg/Float64MultiArray``."""
+    body, channels, n_samples, offset = _cdr_layout(raw)
+    count = HEADER_LENGTH + len(channels) * n_samples
+    values = np.frombuffer(body, dtype='<f8', count=count, offset=offset).astype(np.float64)
     return Frame(
         sequence=int(values[0]),
         t0_s=float(values[1]),
         period_s=float(values[2]),
         channels=channels,
-        values=values[HEADER_LENGTH:].reshape(n_channels, n_samples),
+        values=values[HEADER_LENGTH:].reshape(len(channels), n_samples),
     )

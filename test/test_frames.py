@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_bench.frames import Frame, FrameError, decode, decode_cdr, encode_cdr, encode_into
+from piezo_bench.frames import Frame, FrameError, decode, decode_cdr, encode_cdr, encode_into, frame_header
 
 rclpy_serialization = pytest.importorskip('rclpy.serialization')
 std_msgs = pytest.importorskip('std_msgs.msg')
@@ -46,3 +46,11 @@ def test_frame_accessors() -> None:
     np.testing.assert_allclose(frame.times(), 0.3 + 1e-3 * np.arange(4))
     with pytest.raises(FrameError, match='no channel'):
         frame.channel('current_A')
+
+
+def test_the_header_of_a_serialized_frame_reads_without_its_samples() -> None:
+    frame = Frame.of(42, 4.2, 1e-3, force_N=np.arange(100.0), voltage_V=np.ones(100))
+    assert frame_header(encode_cdr(frame)) == (42, 4.2, 1e-3)
+    msg = std_msgs.Float64MultiArray(data=[1.0, 2.0])
+    with pytest.raises(FrameError, match='not a piezo_bench frame'):
+        frame_header(rclpy_serialization.serialize_message(msg))

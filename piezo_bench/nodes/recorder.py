@@ -19,7 +19,7 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray, String, UInt64
 
 from .. import __version__
 from ..bag import BagError, SplitBagWriter
-from ..frames import FrameError, decode_cdr
+from ..frames import FrameError, frame_header
 from .plumbing import FRAME_TOPICS, TOPICS, BenchNode, NodeStartupError, event_qos, frame_qos, latched_qos, run_node
 
 __all__ = ['RecorderNode', 'main']
@@ -105,13 +105,13 @@ class RecorderNode(BenchNode):
     def _frame_callback(self, topic: str) -> Any:
         def on_frame(raw: bytes) -> None:
             try:
-                frame = decode_cdr(raw)
+                sequence, t0_s, _ = frame_header(raw)  # the samples go into the bag as they came
             except FrameError as exc:
                 self.fail(f'{topic}: {exc}')
-            stamp = round(frame.t0_s * 1e9)
+            stamp = round(t0_s * 1e9)
             self._sim_time_ns = max(self._sim_time_ns, stamp)
             self.bag.write(topic, stamp, raw)
-            self._done[topic] = max(self._done[topic], frame.sequence)
+            self._done[topic] = max(self._done[topic], sequence)
             self._credit()
 
         return on_frame
