@@ -101,10 +101,9 @@ def run_identify(
 
 
 def _plot(params: Any, runs: list[Any], out: Path) -> Path:
-    import matplotlib
+    from .plotting import pyplot, save
 
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from ..core.identify import predict
 
@@ -126,7 +125,4 @@ def _plot(params: Any, runs: list[Any], out: Path) -> Path:
     axes[-1][1].set_xlabel('time [s]')
     fig.suptitle("Measured and model displacement and current (cf. the paper's Fig. 8, 9)")
     fig.tight_layout()
-    path = out / 'identification.png'
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, out / 'identification.png')

@@ -189,10 +189,9 @@ def run_paper(quick: bool, out: Path | None, workers: int | None = None) -> str:
 def _maps(
     step: dict[tuple[float, ...], dict[str, Any]], sine: dict[tuple[float, ...], dict[str, Any]], out: Path
 ) -> Path:
-    import matplotlib
+    from .plotting import pyplot, save
 
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(2, 2, figsize=(11, 8))
     for force in MAP_FORCES_KN:
@@ -221,7 +220,4 @@ def _maps(
         ax.legend(fontsize=8)
     fig.suptitle('Efficiency maps (bench, measured figures)')
     fig.tight_layout()
-    path = out / 'efficiency_maps.png'
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, out / 'efficiency_maps.png')

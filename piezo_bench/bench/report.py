@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..bag import BagError, export_columns, open_reader
+from .plotting import pyplot, save
 
 __all__ = ['ReportFiles', 'report_bag', 'stored_report_and_config']
 
@@ -79,10 +80,7 @@ def _figures_from_measurements(table: dict[str, Any], config: dict[str, Any]) ->
 
 
 def _plots(table: dict[str, Any], config: dict[str, Any], out_dir: Path) -> ReportFiles:
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     files: ReportFiles = []
     t = table['time_s']
@@ -105,7 +103,7 @@ def _plots(table: dict[str, Any], config: dict[str, Any], out_dir: Path) -> Repo
         np.atleast_1d(axes)[-1].set_xlabel('time [s]')
         fig.suptitle("Port signals (cf. the paper's Fig. 5, 6, 15)")
         fig.tight_layout()
-        files.append(_save(fig, out_dir / 'time_series.png'))
+        files.append(save(fig, out_dir / 'time_series.png'))
     if 'displacement' in table and 'force' in table:
         fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
         x_um = table['displacement'] * 1e6
@@ -122,7 +120,7 @@ def _plots(table: dict[str, Any], config: dict[str, Any], out_dir: Path) -> Repo
             ax.grid(alpha=0.3)
         fig.suptitle("Hysteresis loops (cf. the paper's Fig. 7)")
         fig.tight_layout()
-        files.append(_save(fig, out_dir / 'hysteresis_loops.png'))
+        files.append(save(fig, out_dir / 'hysteresis_loops.png'))
     if 'road_height' in table:
         files.append(_road_plot(plt, table, config, out_dir))
     return files
@@ -155,12 +153,4 @@ def _road_plot(plt: Any, table: dict[str, Any], config: dict[str, Any], out_dir:
     bottom.legend()
     fig.suptitle('Road profile and its PSD')
     fig.tight_layout()
-    return _save(fig, out_dir / 'road_psd.png')
-
-
-def _save(fig: Any, path: Path) -> Path:
-    fig.savefig(path, dpi=110)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return path
+    return save(fig, out_dir / 'road_psd.png')
