@@ -11,7 +11,17 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ['play_response', 'play_sum', 'run_steps', 'solve_play_voltage', 'solve_play_voltage_into']
+__all__ = ['play', 'play_response', 'play_sum', 'run_steps', 'solve_play_voltage', 'solve_play_voltage_into']
+
+
+@njit(cache=True, inline='always')
+def play(v: float, p: float, r: float) -> float:
+    """The play operator's new output for input ``v`` from output ``p``, half-width ``r`` (eq. 11)."""
+    if v - r > p:
+        return v - r
+    if v + r < p:
+        return v + r
+    return p
 
 
 @njit(cache=True)
@@ -19,12 +29,7 @@ def play_sum(v: float, p: np.ndarray, r: np.ndarray, w: np.ndarray) -> float:
     """``sum_j w_j P_{r_j}[v]`` for one new input ``v`` from operator states ``p`` (eq. 10-11)."""
     total = 0.0
     for j in range(p.size):
-        q = p[j]
-        if v - r[j] > q:
-            q = v - r[j]
-        elif v + r[j] < q:
-            q = v + r[j]
-        total += w[j] * q
+        total += w[j] * play(v, p[j], r[j])
     return total
 
 
@@ -105,11 +110,7 @@ def play_response(v: np.ndarray, p: np.ndarray, r: np.ndarray, w: np.ndarray, ou
     for i in range(v.size):
         total = 0.0
         for j in range(p.size):
-            q = p[j]
-            if v[i] - r[j] > q:
-                q = v[i] - r[j]
-            elif v[i] + r[j] < q:
-                q = v[i] + r[j]
+            q = play(v[i], p[j], r[j])
             dissipated += r[j] * w[j] * abs(q - p[j])
             p[j] = q
             total += w[j] * q
@@ -188,11 +189,7 @@ def run_steps(
                 z[i_dvh] = (vh_next - vh) / sub_s
                 total = 0.0
                 for j in range(play_state.size):
-                    q = play_state[j]
-                    if vh_next - thresholds[j] > q:
-                        q = vh_next - thresholds[j]
-                    elif vh_next + thresholds[j] < q:
-                        q = vh_next + thresholds[j]
+                    q = play(vh_next, play_state[j], thresholds[j])
                     dissipated += thresholds[j] * slopes[j] * abs(q - play_state[j])
                     play_state[j] = q
                     total += slopes[j] * q
