@@ -15,7 +15,7 @@ Simpson's rule, as in the lab.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -137,6 +137,28 @@ def cycle_bounds(n_samples: int, sample_period_s: float, period_s: float) -> lis
     return [(edges[c], min(edges[c + 1], n_samples - 1)) for c in range(n_cycles)]
 
 
+def _with_cycles(
+    base: PowerFigures,
+    bounds: list[tuple[int, int]],
+    electrical_j: list[float],
+    mechanical_in_j: list[float],
+    electrical_power: FloatArray,
+    mechanical_power: FloatArray,
+) -> PowerFigures:
+    """``base`` with the per-cycle figures: mean energies (eq. 12) and mean peaks (eq. 15)."""
+    e_ele = float(np.mean(electrical_j))
+    e_in = float(np.mean(mechanical_in_j))
+    return replace(
+        base,
+        E_ele_J=e_ele,
+        E_mec_in_J=e_in,
+        P_ele_peak_W=float(np.mean([electrical_power[a : b + 1].max() for a, b in bounds])),
+        P_mec_peak_W=float(np.mean([mechanical_power[a : b + 1].max() for a, b in bounds])),
+        eta_P=_ratio(e_ele, e_in),
+        cycles=len(bounds),
+    )
+
+
 def ideal_figures(signals: IdealSignals, period_s: float | None) -> PowerFigures:
     """Figures from the exact per-step energies (peaks from the sampled powers)."""
     n = signals.mechanical_power.size
@@ -164,17 +186,7 @@ def ideal_figures(signals: IdealSignals, period_s: float | None) -> PowerFigures
     cum_in = np.concatenate([[0.0], np.cumsum(e_mec_in[1:])])
     e_ele_c = [cum_ele[b] - cum_ele[a] for a, b in bounds]
     e_in_c = [cum_in[b] - cum_in[a] for a, b in bounds]
-    e_ele_mean = float(np.mean(e_ele_c))
-    e_in_mean = float(np.mean(e_in_c))
-    return PowerFigures(
-        **{k: v for k, v in base.to_dict().items()},
-        E_ele_J=e_ele_mean,
-        E_mec_in_J=e_in_mean,
-        P_ele_peak_W=float(np.mean([p_ele_t[a : b + 1].max() for a, b in bounds])),
-        P_mec_peak_W=float(np.mean([p_mec_t[a : b + 1].max() for a, b in bounds])),
-        eta_P=_ratio(e_ele_mean, e_in_mean),
-        cycles=len(bounds),
-    )
+    return _with_cycles(base, bounds, e_ele_c, e_in_c, p_ele_t, p_mec_t)
 
 
 def measured_figures(signals: MeasuredSignals, period_s: float | None) -> PowerFigures:
@@ -200,17 +212,7 @@ def measured_figures(signals: MeasuredSignals, period_s: float | None) -> PowerF
         return base
     e_ele_c = [simpson_integral(p_ele[a : b + 1], h) for a, b in bounds]
     e_in_c = [simpson_integral(p_in[a : b + 1], h) for a, b in bounds]
-    e_ele_mean = float(np.mean(e_ele_c))
-    e_in_mean = float(np.mean(e_in_c))
-    return PowerFigures(
-        **{k: v for k, v in base.to_dict().items()},
-        E_ele_J=e_ele_mean,
-        E_mec_in_J=e_in_mean,
-        P_ele_peak_W=float(np.mean([p_ele[a : b + 1].max() for a, b in bounds])),
-        P_mec_peak_W=float(np.mean([p_mec[a : b + 1].max() for a, b in bounds])),
-        eta_P=_ratio(e_ele_mean, e_in_mean),
-        cycles=len(bounds),
-    )
+    return _with_cycles(base, bounds, e_ele_c, e_in_c, p_ele, p_mec)
 
 
 def energy_balance(signals: IdealSignals, stored_change_j: float) -> EnergyBalance:
