@@ -40,6 +40,9 @@ def _cli(*args: str, env: dict[str, str] | None = None, timeout: float = 300) ->
         (['run', 'utm', '--load-kohm', '-3'], 'load_kohm must be > 0, got -3.0'),
         (['run', 'road', '--road-profile', '/no/such.csv'], '/no/such.csv: no such file'),
         (['run', 'utm', '--waveform', 'profile'], 'waveform profile needs --profile FILE.csv'),
+        (['run', 'road', '--speed-kmh', '-5'], 'speed_kmh must be > 0, got -5.0'),
+        (['run', 'utm', '--force-kn', '40'], 'force_kn must lie in [0, 25] kN'),
+        (['run', 'utm', '--frequency-hz', '0'], 'frequency_hz must be > 0, got 0.0'),
     ],
 )
 def test_bad_input_gives_a_one_line_error(args: list[str], needle: str) -> None:

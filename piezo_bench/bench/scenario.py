@@ -65,6 +65,16 @@ class RunConfig:
         if not (math.isfinite(self.load_kohm) and self.load_kohm > 0.0):
             msg = f'load_kohm must be > 0, got {self.load_kohm!r}'
             raise ParameterError(msg)
+        # in the units the user gave them (the core checks them again, in SI)
+        if not (math.isfinite(self.speed_kmh) and self.speed_kmh > 0.0):
+            msg = f'speed_kmh must be > 0, got {self.speed_kmh!r}'
+            raise ParameterError(msg)
+        if not (math.isfinite(self.force_kn) and 0.0 <= self.force_kn <= 25.0):
+            msg = f'force_kn must lie in [0, 25] kN (the load cell range, compression only), got {self.force_kn!r}'
+            raise ParameterError(msg)
+        if not (math.isfinite(self.frequency_hz) and self.frequency_hz > 0.0):
+            msg = f'frequency_hz must be > 0, got {self.frequency_hz!r}'
+            raise ParameterError(msg)
         if self.scenario == 'utm' and self.waveform == 'profile' and not self.profile:
             msg = 'waveform profile needs --profile FILE.csv'
             raise ParameterError(msg)
