@@ -378,6 +378,22 @@ def test_identify_reads_bags_reports_and_writes_the_transducer_yaml(tmp_path: Pa
     assert sum(stack['hysteresis']['slopes_f']) == pytest.approx(4.3e-6, rel=0.02)
     assert stack['damping_n_s_per_m'] == pytest.approx(885.6)  # kept at the datasheet value
 
+    # Current alone, from a lab CSV without a stroke column, with C freed: reported, not fitted.
+    csv = tmp_path / 'x.csv'
+    assert _cli('export', str(bags[1]), '--csv', str(csv)).returncode == 0
+    table = np.genfromtxt(csv, delimiter=',', names=True)
+    lab = tmp_path / 'lab.csv'
+    rows = zip(table['time_s'], table['force'], table['measured_current'], strict=True)
+    lab.write_text('time_s,force_N,current_A\n' + ''.join(f'{t:.17g},{f:.17g},{i:.17g}\n' for t, f, i in rows))
+    imported = tmp_path / 'lab_bag'
+    assert _cli('import', str(lab), '--out', str(imported)).returncode == 0
+    alone = _cli('identify', str(imported), '--load-kohm', '51.43', '--current-only', '--fit', 'T,r,w,C')
+    assert alone.returncode == 0, alone.stderr
+    assert '(current only)' in alone.stdout
+    combination = next(line for line in alone.stdout.splitlines() if line.startswith('determined only in combination'))
+    assert 'T, C' in combination
+    assert '(C kept at the start value)' in combination
+
 
 def test_identify_needs_a_current(tmp_path: Path) -> None:
     csv = tmp_path / 'no_current.csv'

@@ -47,6 +47,30 @@ def test_damping_is_flagged_as_not_identifiable_at_1_to_5_hz(fitted) -> None:  #
     assert 'T' not in fitted.undetermined
 
 
+def test_the_papers_parameter_set_is_not_collinear(fitted) -> None:  # type: ignore[no-untyped-def]
+    """b, T, r, w from current and stroke: no combination, a collinearity index well under 20."""
+    assert fitted.combinations == ()
+    assert fitted.collinearity < 20.0
+
+
+def test_with_the_current_alone_coupling_and_capacitances_only_combine() -> None:
+    """Current alone, C freed: T, C and the hysteresis capacitance are one combination, C is held.
+
+    The quasi-static port shows the current only T / (C + T^2 / k) and the series
+    capacitance of C and the operators; the fit must say so and keep C at the datasheet
+    value instead of fitting it to noise, and still find T.
+    """
+    runs = [_measured_run(f, hz, 6, k) for k, (f, hz) in enumerate([(0.5, 1.0), (1.0, 3.0), (1.25, 5.0)])]
+    result = identify(runs, fit=('T', 'r', 'w', 'C'), starts=1, use_displacement=False)
+    combination = next(c for c in result.combinations if 'C' in c)
+    assert 'T' in combination
+    assert any(name.startswith('w_') for name in combination)
+    assert 'C' in result.undetermined
+    assert result.params.capacitance_f == TransducerParams().capacitance_f  # the start value, not a fit
+    assert result.params.coupling_n_per_v == pytest.approx(TRUTH.coupling_n_per_v, rel=0.05)
+    assert result.collinearity < 20.0  # what is left is separable
+
+
 def test_the_identified_model_predicts_a_held_out_run(fitted) -> None:  # type: ignore[no-untyped-def]
     held_out = _measured_run(1.5, 2.0, 10, 9)
     _, i_hat = predict(fitted.params, held_out)

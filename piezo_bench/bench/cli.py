@@ -85,6 +85,11 @@ def build_parser() -> argparse.ArgumentParser:
     ident.add_argument('--operators', type=int, default=3, help='number of play operators')
     ident.add_argument('--fit', default='b,T,r,w', help='what to fit, from b, T, r, w, C, k')
     ident.add_argument('--load-kohm', type=float, default=None, help='load resistance, if the bags do not say')
+    ident.add_argument(
+        '--current-only',
+        action='store_true',
+        help='fit the current alone (eq. 17 without its displacement term), e.g. when the stroke was not measured',
+    )
     ident.add_argument('--out', type=Path, default=None, help='write the parameters as a transducer YAML')
     ident.add_argument('--plot', type=Path, default=None, help='folder for the measured-vs-model plot')
     return parser
@@ -94,7 +99,11 @@ def _command_identify(args: argparse.Namespace) -> int:
     from .identify_cli import run_identify
 
     fit = tuple(part.strip() for part in args.fit.split(',') if part.strip())
-    print(run_identify(args.bags, args.validate, args.operators, fit, args.out, args.plot, args.load_kohm))
+    print(
+        run_identify(
+            args.bags, args.validate, args.operators, fit, args.out, args.plot, args.load_kohm, args.current_only
+        )
+    )
     return 0
 
 

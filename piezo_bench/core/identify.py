@@ -9,13 +9,23 @@ with the measured ones by the paper's cost (eq. 17)::
 minimised over log-parameters within bounds (a factor ``bound_factor`` around the
 start) from several starts. The uncertainty comes from the Jacobian at the optimum.
 
-What the data cannot determine is judged from the problem, not from a list: a singular
-direction of the (log-scaled) Jacobian, at the start or at the optimum, that is either
-ill-conditioned (``sigma / sigma_max < CONDITION_LIMIT``) or spread by the noise beyond
-50 % marks the parameters it moves as undetermined (alone) or determined only in
-combination (several); so does a parameter that runs to its bound. Undetermined
-parameters are then held at their start (datasheet) values and the rest fitted again,
-never invented.
+What the data cannot determine is judged from the problem, not from a list, at the start
+and at the optimum:
+
+- *Too weak*: a singular direction of the log-scaled Jacobian along which the noise
+  spreads the estimate beyond 50 % (1 sigma). One parameter alone: it is undetermined
+  (``b`` at 1-5 Hz, where ``b omega / k ~ 1e-4``). So is a parameter that runs to its bound.
+- *Collinear*: the collinearity index of Brun, Reichert and Kuensch (2001, Water Resour.
+  Res. 37(4), 1015-1030), ``gamma = 1 / sigma_min`` of the Jacobian with unit-norm
+  columns, above ``COLLINEARITY_LIMIT``: the parameters of that direction are determined
+  only in combination. With the current alone and ``C`` free, ``T``, ``C`` and the
+  hysteresis capacitance form such a set (gamma ~ 700): in the quasi-static port the
+  current sees ``T / (C + T^2 / k)`` and the series capacitance of ``C`` and the operators,
+  and only the play operators' corners tell them apart.
+
+Each such finding holds one parameter at its start (datasheet) value, preferring the
+datasheet's own (``C``, ``k``) in a combination, then the rest are fitted again; the
+check repeats until nothing is left. Values are never invented for what the data cannot see.
 """
 
 from __future__ import annotations
@@ -40,8 +50,13 @@ FIT_GROUPS = ('b', 'T', 'r', 'w', 'C', 'k')
 
 #: Relative 1-sigma spread above which a parameter (or combination) counts as undetermined.
 UNDETERMINED_SPREAD = 0.5
-#: Singular-value ratio below which a direction of the problem counts as ill-conditioned.
-CONDITION_LIMIT = 1e-3
+#: Collinearity index above which a set of parameters is determined only in combination
+#: (Brun et al. 2001 call 10-15 critical; the paper's own set, b, T, r, w, stays near 5).
+COLLINEARITY_LIMIT = 20.0
+#: A parameter whose component in a weak direction exceeds this is part of that direction.
+INVOLVED_COMPONENT = 0.2
+#: What the paper took from the datasheet: held first when a combination must lose one.
+DATASHEET_FIRST = ('C', 'k')
 
 
 class IdentificationError(ParameterError):
@@ -147,7 +162,12 @@ def _residuals(params: TransducerParams, runs: list[Measurement], use_displaceme
 
 @dataclass(frozen=True)
 class IdentificationResult:
-    """Fitted parameters with 1-sigma uncertainties, the eq. 17 cost, and what is undetermined."""
+    """Fitted parameters with 1-sigma uncertainties, the eq. 17 cost, and what is undetermined.
+
+    ``undetermined`` are the parameters held at their start values (alone or as the held
+    member of a combination); ``combinations`` the sets determined only together;
+    ``collinearity`` the largest collinearity index of the parameters finally fitted.
+    """
 
     params: TransducerParams
     names: tuple[str, ...]
@@ -156,7 +176,7 @@ class IdentificationResult:
     cost: float
     undetermined: tuple[str, ...]
     combinations: tuple[tuple[str, ...], ...]
-    weakest_directions: tuple[tuple[float, tuple[str, ...]], ...]
+    collinearity: float
     evaluations: int
 
     def std(self, name: str) -> float:
@@ -239,35 +259,48 @@ def identify(
     if not first.success:  # type: ignore[attr-defined]
         msg = f'the fit did not converge: {first.message}'  # type: ignore[attr-defined]
         raise IdentificationError(msg)
-    theta_fit = first.x  # type: ignore[attr-defined]
-    undetermined, combinations, weakest = _undetermined(
-        names,
-        [jacobian(theta0), jacobian(theta_fit)],
-        2.0 * first.cost,  # type: ignore[attr-defined]
-    )
-    at_bound = [names[j] for j in all_free if min(theta_fit[j] - lower[j], upper[j] - theta_fit[j]) < 0.01]
-    undetermined = list(dict.fromkeys(undetermined + at_bound))
-    theta_final = theta_fit.copy()
-    if undetermined:
-        held = [names.index(n) for n in undetermined]
+    theta = first.x  # type: ignore[attr-defined]
+    held: list[int] = []
+    combinations: list[tuple[str, ...]] = []
+    while True:
         free = [j for j in all_free if j not in held]
-        base_theta = theta_fit.copy()
-        base_theta[held] = theta0[held]  # the datasheet values stand where the data say nothing
-        if free:
-            refit = solve(free, base_theta)
-            assert refit is not None
-            base_theta[free] = refit.x  # type: ignore[attr-defined]
-        theta_final = base_theta
+        cost = float(np.sum(residuals(theta) ** 2))
+        found = _weak_directions([jacobian(theta0)[:, free], jacobian(theta)[:, free]], cost)
+        to_hold = [
+            free[j]
+            for j in range(len(free))
+            if min(theta[free[j]] - lower[free[j]], upper[free[j]] - theta[free[j]]) < 0.01
+        ]
+        for members in found:
+            group = [free[j] for j in members]
+            if len(group) > 1:
+                combo = tuple(names[j] for j in group)
+                if combo not in combinations:
+                    combinations.append(combo)
+            if not any(j in to_hold for j in group):
+                to_hold.append(_member_to_hold(group, names))
+        if not to_hold or len(held) + len(set(to_hold)) >= len(names):
+            break
+        held = sorted(set(held) | set(to_hold))
+        theta = theta.copy()
+        theta[held] = theta0[held]  # the datasheet values stand where the data say nothing
+        refit = solve([j for j in all_free if j not in held], theta)
+        assert refit is not None
+        theta[[j for j in all_free if j not in held]] = refit.x  # type: ignore[attr-defined]
+    theta_final = theta
+    undetermined = [names[j] for j in held]
+    free = [j for j in all_free if j not in held]
     jac = jacobian(theta_final)
     cost = float(np.sum(residuals(theta_final) ** 2))
-    dof = max(1, jac.shape[0] - jac.shape[1])
+    dof = max(1, jac.shape[0] - len(free))
     sigma2 = cost / dof
+    relative_std = np.full(len(names), math.inf)
     with np.errstate(divide='ignore'):
-        covariance = np.linalg.pinv(jac.T @ jac, rcond=1e-15)
-    relative_std = np.sqrt(np.maximum(np.diag(covariance), 0.0) * sigma2)
-    for name in undetermined:
-        relative_std[names.index(name)] = math.inf
+        covariance = np.linalg.pinv(jac[:, free].T @ jac[:, free], rcond=1e-15)
+    relative_std[free] = np.sqrt(np.maximum(np.diag(covariance), 0.0) * sigma2)
+    collinearity = _collinearity_index(jac[:, free]) if free else math.inf
     values = np.exp(theta_final)
+    values[held] = [_get(base, names[j]) for j in held]  # exactly the start values, not exp(log(.))
     return IdentificationResult(
         params=_with(base, dict(zip(names, values, strict=True))),
         names=tuple(names),
@@ -276,33 +309,58 @@ def identify(
         cost=cost,
         undetermined=tuple(undetermined),
         combinations=tuple(combinations),
-        weakest_directions=weakest,
+        collinearity=collinearity,
         evaluations=evaluations[0],
     )
 
 
-def _undetermined(
-    names: list[str], jacobians: list[FloatArray], cost: float
-) -> tuple[list[str], list[tuple[str, ...]], tuple[tuple[float, tuple[str, ...]], ...]]:
-    """Parameters and combinations the data cannot fix, and the weakest directions seen."""
-    undetermined: list[str] = []
-    combinations: list[tuple[str, ...]] = []
-    weakest: list[tuple[float, tuple[str, ...]]] = []
+def _collinearity_index(jac: FloatArray) -> float:
+    """Brun et al.'s gamma: 1 / sigma_min of the Jacobian with unit-norm columns."""
+    norms = np.linalg.norm(jac, axis=0)
+    if np.any(norms == 0.0):
+        return math.inf
+    smallest = float(np.linalg.svd(jac / norms, compute_uv=False)[-1])
+    return 1.0 / smallest if smallest > 0.0 else math.inf
+
+
+def _weak_directions(jacobians: list[FloatArray], cost: float) -> list[list[int]]:
+    """Column sets of the directions the data cannot fix: too weak for the noise, or collinear.
+
+    Overlapping sets are merged; each set lists its columns largest component first.
+    """
+    found: list[list[int]] = []
     for jac in jacobians:
         dof = max(1, jac.shape[0] - jac.shape[1])
-        sigma2 = cost / dof
-        _, singular, vt = np.linalg.svd(jac, full_matrices=False)
+        noise = math.sqrt(cost / dof)
+        _, singular, vt = np.linalg.svd(jac, full_matrices=False)  # log-parameters: spreads are relative
         for value, vector in zip(singular, vt, strict=True):
-            ratio = float(value / singular[0]) if singular[0] > 0 else 0.0
-            spread = math.sqrt(sigma2) / value if value > 0 else math.inf
-            involved = tuple(names[j] for j in np.flatnonzero(np.abs(vector) > 0.3))
-            if ratio < 0.05:
-                weakest.append((ratio, involved))
-            if ratio >= CONDITION_LIMIT and spread <= UNDETERMINED_SPREAD:
-                continue
-            if len(involved) == 1 and involved[0] not in undetermined:
-                undetermined.append(involved[0])
-            elif len(involved) > 1 and involved not in combinations:
-                combinations.append(involved)
-    weakest.sort()
-    return undetermined, combinations, tuple(weakest[:4])
+            if value <= 0.0 or noise / value > UNDETERMINED_SPREAD:
+                found.append(_involved(vector))
+        norms = np.linalg.norm(jac, axis=0)
+        if np.all(norms > 0.0):
+            _, singular, vt = np.linalg.svd(jac / norms, full_matrices=False)
+            for value, vector in zip(singular, vt, strict=True):
+                if value <= 0.0 or 1.0 / value > COLLINEARITY_LIMIT:
+                    found.append(_involved(vector))
+    merged: list[list[int]] = []  # overlapping sets are one degeneracy seen twice: merge them
+    for members in filter(None, found):
+        overlapping = [group for group in merged if set(group) & set(members)]
+        union = [j for group in overlapping for j in group]
+        union += [j for j in members if j not in union]
+        merged = [group for group in merged if group not in overlapping] + [union]
+    return merged
+
+
+def _involved(vector: FloatArray) -> list[int]:
+    """The columns a direction moves, largest component first."""
+    order = np.argsort(-np.abs(vector), kind='stable')
+    return [int(j) for j in order if abs(vector[j]) > INVOLVED_COMPONENT]
+
+
+def _member_to_hold(group: list[int], names: list[str]) -> int:
+    """Which member of a set the data cannot split is held: a datasheet value, else the largest."""
+    members = [names[j] for j in group]
+    for preferred in DATASHEET_FIRST:
+        if preferred in members:
+            return group[members.index(preferred)]
+    return group[0]
