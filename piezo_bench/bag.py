@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import os
 import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -60,6 +62,35 @@ class _Topic:
 
 _YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)  # libyaml when available
 _YAML_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+
+
+class _LibyamlSafeDump:
+    """Stands in for ruamel's ``YAML(typ='safe')`` where rosbags' Writer only dumps with it.
+
+    rosbags dumps each connection's QoS and each split's metadata with pure-Python ruamel,
+    ~0.15 s of CPU per split of a bench bag; libyaml writes the same data in a few ms.
+    Readers compare QoS as parsed values, so only speed changes (a test reads the bag
+    back with plain rosbags).
+    """
+
+    def __init__(self, typ: str = 'safe') -> None:
+        assert typ == 'safe'
+        self.default_flow_style = False
+
+    def dump(self, data: Any, stream: Any) -> None:
+        yaml.dump(data, stream, Dumper=_YAML_DUMPER, default_flow_style=False, sort_keys=False)
+
+
+@contextmanager
+def _libyaml_in_rosbags_writer() -> Iterator[None]:
+    import rosbags.rosbag2.writer as writer_module
+
+    original = writer_module.YAML
+    writer_module.YAML = _LibyamlSafeDump  # type: ignore[misc,assignment]
+    try:
+        yield
+    finally:
+        writer_module.YAML = original  # type: ignore[misc]
 
 
 @dataclass
@@ -112,9 +143,10 @@ class SplitBagWriter:
             spec = self._topics[topic]
             # the QoS must be the split's own too: rosbags matches a storage file's channels
             # against metadata.yaml, QoS included
-            connection = self._writer.add_connection(
-                spec.name, spec.msgtype, typestore=jazzy_typestore(), offered_qos_profiles=spec.qos
-            )
+            with _libyaml_in_rosbags_writer():
+                connection = self._writer.add_connection(
+                    spec.name, spec.msgtype, typestore=jazzy_typestore(), offered_qos_profiles=spec.qos
+                )
             self._connections[topic] = connection
         self._writer.write(connection, int(timestamp_ns), raw)
         self._messages_in_split += 1
@@ -152,7 +184,8 @@ class SplitBagWriter:
 
     def _close_split(self) -> None:
         assert self._writer is not None
-        self._writer.close()
+        with _libyaml_in_rosbags_writer():
+            self._writer.close()
         self._writer = None
         folder = self._split_dir()
         info = yaml.load((folder / 'metadata.yaml').read_text(), Loader=_YAML_LOADER)['rosbag2_bagfile_information']
