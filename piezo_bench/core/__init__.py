@@ -53,6 +53,7 @@ _EXPORTS: dict[str, str] = {
     'residual_force': 'quarter_car',
     'simulate_utm': 'engine',
     'spatial_psd': 'road',
+    'warm_up_kernels': 'stepping',
 }
 
 
@@ -96,7 +97,7 @@ if TYPE_CHECKING:
     )
     from .quarter_car import QuarterCarPlant, StackLaw, build_road_model, residual_force, rigid_stack_transfer
     from .road import ProfileRoad, RoadFrame, RoadGenerator, iso8608_psd, spatial_psd
-    from .stepping import ENERGY_FLOWS, CoupledModel, StepFrame, StepSimulator
+    from .stepping import ENERGY_FLOWS, CoupledModel, StepFrame, StepSimulator, warm_up_kernels
     from .transducer import build_force_driven_model
     from .utm import ProfileExcitation, SineExcitation, StepExcitation
 
@@ -143,4 +144,5 @@ __all__ = [
     'simulate_road_split',
     'simulate_utm',
     'spatial_psd',
+    'warm_up_kernels',
 ]

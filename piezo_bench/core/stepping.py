@@ -18,7 +18,7 @@ from .errors import ParameterError
 from .linear import FohSystem, discretise_foh
 from .params import HysteresisParams, TransducerParams
 
-__all__ = ['ENERGY_FLOWS', 'CoupledModel', 'StepFrame', 'StepSimulator', 'concatenate_frames']
+__all__ = ['ENERGY_FLOWS', 'CoupledModel', 'StepFrame', 'StepSimulator', 'concatenate_frames', 'warm_up_kernels']
 
 FloatArray = NDArray[np.float64]
 
@@ -208,6 +208,19 @@ class StepSimulator:
             stored_energy=stored,
             model=self.model,
         )
+
+
+def warm_up_kernels() -> None:
+    """Load the compiled stepping kernel now.
+
+    numba loads a cached kernel at its first call (~0.3 s of CPU, most of it numba's own
+    set-up); a node calls this at start-up so that the cost does not stall its first frame.
+    Every model steps through the same kernel signature, so one small model serves all.
+    """
+    from .params import TransducerParams
+    from .transducer import build_force_driven_model
+
+    StepSimulator(build_force_driven_model(TransducerParams(), 1e-5), 1e-3).advance(np.zeros((3, 1)))
 
 
 def concatenate_frames(frames: list[StepFrame]) -> StepFrame:

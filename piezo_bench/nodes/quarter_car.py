@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from std_msgs.msg import Float64MultiArray
 
-from ..core import QuarterCarParams, QuarterCarPlant, StackLaw
+from ..core import QuarterCarParams, QuarterCarPlant, StackLaw, warm_up_kernels
 from ..frames import Frame, decode
 from .plumbing import BenchNode, declare_dataclass, latched_qos, run_node
 
@@ -37,6 +37,7 @@ class QuarterCarNode(BenchNode):
         self.subscribe_frames('/road/height', self._on_road)
         self.subscribe_frames('/stack/motion', self._on_motion)
         self.create_subscription(Float64MultiArray, '/stack/law', self._on_law, latched_qos())
+        warm_up_kernels()  # numba's cache load belongs to start-up, not to the first frame
 
     def _on_law(self, msg: Float64MultiArray) -> None:
         law = decode(msg)

@@ -16,7 +16,14 @@ from typing import Any
 import numpy as np
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
-from ..core import HysteresisParams, StackLaw, StepSimulator, TransducerParams, build_force_driven_model
+from ..core import (
+    HysteresisParams,
+    StackLaw,
+    StepSimulator,
+    TransducerParams,
+    build_force_driven_model,
+    warm_up_kernels,
+)
 from ..core.quarter_car import residual_force
 from ..frames import Frame, encode_into
 from .plumbing import BenchNode, declare_dataclass, latched_qos, run_node
@@ -67,6 +74,7 @@ class TransducerNode(BenchNode):
         self.subscribe_frames('/stack/force', self._on_force)
         if self.check_load_current:
             self.subscribe_frames('/load/current', self._on_current)
+        warm_up_kernels()  # numba's cache load belongs to start-up, not to the first frame
 
     def _on_law(self, msg: Float64) -> None:
         g = float(msg.data)
