@@ -233,3 +233,42 @@ def test_profile_excitation_replays_a_recorded_force() -> None:
     b = simulate_utm(recorded, 2.0).report.ideal
     assert b.P_ele_W == pytest.approx(a.P_ele_W, rel=1e-12)
     assert b.eta_P == pytest.approx(a.eta_P, rel=1e-12)
+
+
+def test_expm_matches_the_closed_form_and_scipy_on_the_stiff_stack() -> None:
+    """The core's own matrix exponential: a lightly damped 20 kHz oscillator over a 1 ms step
+    (the stack's mode, badly scaled: k / m ~ 1.6e10 beside 1) in closed form, and the exact
+    FOH block of the force-driven stack against scipy."""
+    import scipy.linalg
+
+    from piezo_bench.core.linear import expm
+
+    m, k, b = LINEAR.mass_kg, LINEAR.stiffness_n_per_m, 1e-3
+    omega = math.sqrt(k / m)
+    a = np.array([[0.0, 1.0], [-k / m, -b / m]])
+    zeta_omega = b / (2 * m)
+    wd = math.sqrt(omega**2 - zeta_omega**2)
+    decay = math.exp(-zeta_omega * H)
+    c, s = math.cos(wd * H), math.sin(wd * H)
+    exact = decay * np.array(
+        [
+            [c + zeta_omega / wd * s, s / wd],
+            [-(omega**2) / wd * s, c - zeta_omega / wd * s],
+        ]
+    )
+    scale = np.diag([1.0, 1.0 / omega])  # compare in units where both states are O(1)
+    in_scale = np.linalg.inv(scale) @ expm(a * H) @ scale
+    np.testing.assert_allclose(in_scale, np.linalg.inv(scale) @ exact @ scale, atol=1e-9)
+
+    model = build_force_driven_model(TransducerParams(), 1 / 51430)
+    aug = model.system.augmented()
+    n = aug.shape[0]
+    block = np.zeros((2 * n, 2 * n))
+    block[:n, :n] = aug
+    block[:n, n:] = np.eye(n)
+    reference = scipy.linalg.expm(block * H)
+    assert np.max(np.abs(expm(block * H) - reference)) < 1e-12 * np.max(np.abs(reference))
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        random = rng.normal(size=(6, 6)) * 10 ** rng.uniform(-3, 1)
+        np.testing.assert_allclose(expm(random), scipy.linalg.expm(random), rtol=1e-10, atol=1e-12)

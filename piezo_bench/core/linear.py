@@ -15,15 +15,103 @@ on a short interval and then doubled, so no ``expm(+A h)`` of a stiff matrix ove
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
-__all__ = ['FohDiscretisation', 'FohSystem', 'discretise_foh']
+__all__ = ['FohDiscretisation', 'FohSystem', 'discretise_foh', 'expm']
 
 FloatArray = NDArray[np.float64]
+
+#: Coefficients of the [13/13] Pade approximant of exp (Higham 2005, SIAM J. Matrix Anal.
+#: Appl. 26(4), 1179-1193, eq. 10.33 of his 2008 book) and its scaling threshold theta_13.
+_PADE_13 = (
+    64764752532480000.0,
+    32382376266240000.0,
+    7771770303897600.0,
+    1187353796428800.0,
+    129060195264000.0,
+    10559470521600.0,
+    670442572800.0,
+    33522128640.0,
+    1323241920.0,
+    40840800.0,
+    960960.0,
+    16380.0,
+    182.0,
+    1.0,
+)
+_THETA_13 = 5.371920351148152
+
+
+def expm(a: FloatArray) -> FloatArray:
+    """Matrix exponential: balancing, then scaling and squaring with the [13/13] Pade approximant.
+
+    The bench's matrices are badly scaled (states in m, m/s and V; ``k / m ~ 1.6e10`` beside
+    entries of 1). A diagonal similarity by powers of two (exact) first equalises each
+    state's row and column norms (Parlett and Reinsch 1969); the scaling then uses the norms
+    ``||A^k||^(1/k)``, k = 6, 8, 10, in place of ``||A||`` (Al-Mohy and Higham 2009, SIAM J.
+    Matrix Anal. Appl. 31(3), 970-989). This is the module's own so that the nodes need not
+    import scipy.linalg (~0.5 s of start-up each); a test holds it to scipy's and to a
+    60-digit reference.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    n = a.shape[0]
+    if a.shape != (n, n):
+        msg = f'expm needs a square matrix, got shape {a.shape}'
+        raise ValueError(msg)
+    if n == 0 or not np.any(a):
+        return np.eye(n)
+    balanced, d = _balance(a)
+    return np.asarray(d[:, None] * _pade_13_expm(balanced) / d[None, :], dtype=np.float64)
+
+
+def _balance(a: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(D^-1 A D, diag D)`` with ``D`` powers of two equalising off-diagonal row and column norms."""
+    a = a.copy()
+    d = np.ones(a.shape[0])
+    for _ in range(64):
+        changed = False
+        for i in range(a.shape[0]):
+            column = float(np.sum(np.abs(a[:, i]))) - abs(a[i, i])
+            row = float(np.sum(np.abs(a[i, :]))) - abs(a[i, i])
+            if column == 0.0 or row == 0.0:
+                continue
+            f = 2.0 ** round(0.5 * math.log2(row / column))
+            if column * f + row / f < 0.95 * (column + row):
+                a[:, i] *= f
+                a[i, :] /= f
+                d[i] *= f
+                changed = True
+        if not changed:
+            break
+    return a, d
+
+
+def _pade_13_expm(a: FloatArray) -> FloatArray:
+    ident = np.eye(a.shape[0])
+    a2 = a @ a
+    a4 = a2 @ a2
+    a6 = a2 @ a4
+    a8 = a4 @ a4
+
+    def root_norm(power: FloatArray, k: int) -> float:
+        return float(float(np.linalg.norm(power, 1)) ** (1.0 / k))
+
+    d8 = root_norm(a8, 8)
+    eta = min(max(root_norm(a6, 6), d8), max(d8, root_norm(a8 @ a2, 10)))  # their eta_5
+    squarings = max(0, math.ceil(math.log2(eta / _THETA_13))) if eta > 0.0 else 0
+    scale = 2.0**-squarings
+    a, a2, a4, a6 = a * scale, a2 * scale**2, a4 * scale**4, a6 * scale**6
+    b = _PADE_13
+    u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * ident)
+    v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * ident
+    result = np.linalg.solve(v - u, v + u)
+    for _ in range(squarings):
+        result = result @ result
+    return np.asarray(result, dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -87,7 +175,7 @@ def _quadratic_form_integral(a_aug: FloatArray, weight: FloatArray, step_s: floa
     block[:n, :n] = -a_aug.T
     block[:n, n:] = weight
     block[n:, n:] = a_aug
-    expo = scipy.linalg.expm(block * short)
+    expo = expm(block * short)
     phi = expo[n:, n:]
     gram = phi.T @ expo[:n, n:]
     for _ in range(halvings):
@@ -115,7 +203,7 @@ def discretise_foh(system: FohSystem, step_s: float, weights: list[FloatArray] |
     block = np.zeros((2 * n, 2 * n))
     block[:n, :n] = a_aug
     block[:n, n:] = np.eye(n)
-    expo = scipy.linalg.expm(block * step_s)
+    expo = expm(block * step_s)
     forms = [_quadratic_form_integral(a_aug, m, step_s) for m in (weights or [])]
     stacked = np.array(forms) if forms else np.zeros((0, n, n))
     return FohDiscretisation(
