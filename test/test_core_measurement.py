@@ -93,3 +93,30 @@ def test_simpson_matches_scipy_for_odd_and_even_sample_counts(n: int) -> None:
     scipy_integrate = pytest.importorskip('scipy.integrate')
     y = np.random.default_rng(n).normal(size=n)
     assert simpson_integral(y, 0.01) == pytest.approx(float(scipy_integrate.simpson(y, dx=0.01)), rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize('order', [1, 2, 3, 5, 8])
+def test_the_own_butterworth_and_its_loop_are_scipys_to_the_bit(order: int) -> None:
+    """The DAQ filter without scipy.signal: the design to rounding, the filtering to the bit
+    (the node's frames use the loop, the in-process engine's long arrays scipy's lfilter)."""
+    import scipy.signal
+
+    from piezo_bench.core.iir import butterworth_lowpass, filter_df2t, step_steady_state
+
+    b, a = butterworth_lowpass(order, 100.0, 1000.0)
+    b_ref, a_ref = scipy.signal.butter(order, 100.0, btype='low', fs=1000.0)
+    np.testing.assert_allclose(b, b_ref, rtol=1e-13)
+    np.testing.assert_allclose(a, a_ref, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(step_steady_state(b, a), scipy.signal.lfilter_zi(b, a), rtol=1e-11)
+    x = np.random.default_rng(order).normal(size=5000)
+    zi = 0.7 * step_steady_state(b, a)
+    y_ref, z_ref = scipy.signal.lfilter(b, a, x, zi=zi)
+    state = zi
+    parts = []
+    for start in range(0, x.size, 100):
+        y, state = filter_df2t(b, a, x[start : start + 100], state)
+        parts.append(y)
+    np.testing.assert_array_equal(np.concatenate(parts), y_ref)
+    np.testing.assert_array_equal(state, z_ref)
+    one_shot, _ = filter_df2t(b, a, x, zi)  # the compiled path
+    np.testing.assert_array_equal(one_shot, y_ref)

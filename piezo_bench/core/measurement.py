@@ -20,9 +20,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
 from numpy.typing import NDArray
 
+from .iir import butterworth_lowpass, filter_df2t, frequency_response, step_steady_state
 from .integrate import simpson_integral
 from .params import DaqParams
 
@@ -67,10 +67,8 @@ class MeasurementChain:
             'voltage': params.voltage_gain,
             'sense': params.sense_gain * params.shunt_ohm,
         }
-        self._b, self._a = scipy.signal.butter(
-            params.filter_order, params.filter_cutoff_hz, btype='low', fs=params.sample_rate_hz
-        )
-        self._zi_unit = scipy.signal.lfilter_zi(self._b, self._a)
+        self._b, self._a = butterworth_lowpass(params.filter_order, params.filter_cutoff_hz, params.sample_rate_hz)
+        self._zi_unit = step_steady_state(self._b, self._a)
         self._force_state: FloatArray | None = None
         self._velocity_state = np.zeros(len(self._a) - 1)
         self._last_stroke: float | None = None
@@ -79,8 +77,7 @@ class MeasurementChain:
 
     def filter_response(self, frequency_hz: FloatArray) -> FloatArray:
         """Complex frequency response of the velocity/force low-pass."""
-        _, h = scipy.signal.freqz(self._b, self._a, worN=np.asarray(frequency_hz), fs=self.params.sample_rate_hz)
-        return np.asarray(h)
+        return frequency_response(self._b, self._a, frequency_hz, self.params.sample_rate_hz)
 
     def _channel(self, name: str, value: FloatArray, clipped: dict[str, int]) -> FloatArray:
         volts = np.asarray(value, dtype=np.float64) * self.volts_per_unit[name]
@@ -103,9 +100,9 @@ class MeasurementChain:
         self._last_stroke = float(x_m[-1])
         if self._force_state is None:
             self._force_state = self._zi_unit * f_m[0]  # settled on the first reading
-        f_filtered, self._force_state = scipy.signal.lfilter(self._b, self._a, f_m, zi=self._force_state)
-        velocity, self._velocity_state = scipy.signal.lfilter(self._b, self._a, raw_velocity, zi=self._velocity_state)
-        return np.asarray(f_filtered), np.asarray(velocity)
+        f_filtered, self._force_state = filter_df2t(self._b, self._a, f_m, self._force_state)
+        velocity, self._velocity_state = filter_df2t(self._b, self._a, raw_velocity, self._velocity_state)
+        return f_filtered, velocity
 
     def process(
         self, force: FloatArray, displacement: FloatArray, voltage: FloatArray, current: FloatArray
