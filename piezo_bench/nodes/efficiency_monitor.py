@@ -18,7 +18,7 @@ from std_msgs.msg import String, UInt64
 from ..bench.scenario import json_safe
 from ..core.efficiency import IdealSignals, MeasuredSignals, efficiency_report
 from ..frames import Frame
-from .plumbing import BenchNode, FrameJoiner, event_qos, latched_qos, run_node
+from .plumbing import BenchNode, FrameJoiner, latched_qos, run_node
 
 __all__ = ['EfficiencyMonitorNode', 'main']
 
@@ -45,7 +45,7 @@ class EfficiencyMonitorNode(BenchNode):
         self._period: float | None = None
         self._total_frames: int | None = None
         self._report_sent = False
-        self.credit_pub = self.create_publisher(KeyValue, '/bench/credit', event_qos())
+        self.send_credit(-1)  # the publisher exists before the first frame
         self.diag_pub = self.create_publisher(DiagnosticArray, '/efficiency', 10)
         self.report_pub = self.create_publisher(String, '/efficiency/report', latched_qos())
         self.create_subscription(UInt64, '/bench/end', self._on_end, latched_qos())
@@ -71,7 +71,7 @@ class EfficiencyMonitorNode(BenchNode):
         self._samples += energy.n_samples
         self._t_last = energy.t0_s + (energy.n_samples - 1) * energy.period_s
         self.last_sequence = sequence
-        self.credit_pub.publish(KeyValue(key=self.get_name(), value=str(sequence)))
+        self.send_credit(sequence)
         if sequence % self.diagnostic_every == 0:
             self._publish_live()
         self._maybe_finish()

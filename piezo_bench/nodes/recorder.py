@@ -85,7 +85,7 @@ class RecorderNode(BenchNode):
         # the last frame is credited only once the final report is in the bag too
         self._wait_for_report = '/efficiency/report' in topics
         self._report_recorded = False
-        self.credit_pub = self.create_publisher(KeyValue, '/bench/credit', event_qos())
+        self.send_credit(-1)  # the publisher exists before the first frame
         for topic in topics:
             msgtype = TOPICS[topic][0]
             if topic in FRAME_TOPICS:
@@ -153,7 +153,7 @@ class RecorderNode(BenchNode):
                     self.bag.split()  # frames up to seq are safe on disk from now on
             self._credited = finished
             self.last_sequence = finished
-            self.credit_pub.publish(KeyValue(key=self.get_name(), value=str(finished)))
+            self.send_credit(finished)
 
     def close(self) -> None:
         self.bag.close()
