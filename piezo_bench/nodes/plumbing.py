@@ -296,7 +296,12 @@ class BenchNode(Node):
         if ready and not self._ready_seen:
             self._heartbeat_timer.timer_period_ns = int(self.heartbeat_s * 1e9)  # slow down once ready
         self._ready_seen = ready
-        self._last_beat = now
+        self.beat_now()
+
+    def beat_now(self) -> None:
+        """Publish the heartbeat at once (a node that has finished need not wait for the period)."""
+        self._last_beat = time.monotonic()
+        ready = self._ready_seen
         self._heartbeat_pub.publish(KeyValue(key=self.get_name(), value=f'{int(ready)} {self.last_sequence}'))
 
     def fail(self, message: str, code: int = 1) -> None:

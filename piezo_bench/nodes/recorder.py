@@ -154,6 +154,8 @@ class RecorderNode(BenchNode):
             self._credited = finished
             self.last_sequence = finished
             self.send_credit(finished)
+            if self._total_frames is not None and finished == self._total_frames - 1:
+                self.beat_now()  # everything is in the bag: the runner waits for this heartbeat
 
     def close(self) -> None:
         self.bag.close()
