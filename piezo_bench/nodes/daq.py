@@ -25,6 +25,13 @@ class DaqNode(BenchNode):
         self._clipping_reported: set[str] = set()
         for topic in INPUTS:
             self.subscribe_frames(topic, lambda frame, topic=topic: self.joiner.add(topic, frame))
+        # the first log call of a process costs ~40 ms (rclpy looks up its caller through
+        # inspect); made here, at start-up, the clipping warning does not stall a frame
+        p = self.params
+        self.get_logger().info(
+            f'{p.adc_bits}-bit ADC over +-{p.adc_range_v} V at {p.sample_rate_hz} Hz, '
+            f'{p.filter_order}th-order {p.filter_cutoff_hz} Hz low-pass'
+        )
 
     def _on_frames(self, sequence: int, frames: dict[str, Frame]) -> None:
         force = frames['/stack/force']
