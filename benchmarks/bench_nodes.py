@@ -1,10 +1,12 @@
 """Speed of the node bench, with and without recording, beside the in-process engines.
 
-Usage: python benchmarks/bench_nodes.py [--repeats 3] [--duration-s 60]
+Usage: python benchmarks/bench_nodes.py [--repeats 5] [--duration-s 60]
 
-Every figure is measured in this one run on this machine, the median of ``--repeats``:
-the run itself (from the go signal to the final report, the real-time factor "once
-started"), the start-up (processes, imports, discovery) and the whole command.
+Every figure is measured in this one run on this machine, the median of ``--repeats``,
+the cases interleaved so that the machine's noise falls on all alike: the run itself
+(from the go signal to the final report, the real-time factor "once started"), the
+start-up (processes, imports, discovery), the runner's whole run, and the whole
+``piezo-bench run road --bag`` command as a user types it (interpreter start to exit).
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ from __future__ import annotations
 import argparse
 import shutil
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -29,21 +33,33 @@ def _node_run(config: RunConfig, bag: Path | None, domain: int) -> tuple[float, 
     return outcome.run_wall_s, outcome.startup_s, time.monotonic() - started
 
 
+def _cli_run(duration: float, bag: Path, domain: int) -> float:
+    command = [sys.executable, '-m', 'piezo_bench.bench.cli', 'run', 'road', '--duration-s', f'{duration:g}']
+    command += ['--seed', '1', '--bag', str(bag), '--domain-id', str(domain)]
+    started = time.monotonic()
+    subprocess.run(command, check=True, capture_output=True)
+    return time.monotonic() - started
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--repeats', type=int, default=5)
     parser.add_argument('--duration-s', type=float, default=60.0)
     args = parser.parse_args()
     duration = args.duration_s
     config = RunConfig(scenario='road', road_class='C', seed=1, duration_s=duration)
     work = Path(tempfile.mkdtemp(prefix='piezo_bench_bench_'))
     rows = []
-    for label, record in (('node bench, 6 nodes', False), ('node bench, 6 nodes + recorder', True)):
-        runs = []
-        for i in range(args.repeats):
+    cases = (('node bench, 6 nodes', False), ('node bench, 6 nodes + recorder', True))
+    runs: dict[bool, list[tuple[float, float, float]]] = {False: [], True: []}
+    commands = []
+    for i in range(args.repeats):  # interleaved: plain, recorded, the CLI command
+        for _, record in cases:
             bag = work / f'bag_{int(record)}_{i}' if record else None
-            runs.append(_node_run(config, bag, 150 + 2 * i + int(record)))
-        run_wall, startup, total = (statistics.median(x) for x in zip(*runs, strict=True))
+            runs[record].append(_node_run(config, bag, 150 + 3 * i + int(record)))
+        commands.append(_cli_run(duration, work / f'cli_{i}', 152 + 3 * i))
+    for label, record in cases:
+        run_wall, startup, total = (statistics.median(x) for x in zip(*runs[record], strict=True))
         rows.append((label, run_wall, startup, total))
     for label, fn in (
         ('in-process engine, tight', lambda: simulate_road(RoadParams(seed=1), duration)),
@@ -62,6 +78,10 @@ def main() -> None:
         print(f'{label:<42} {run_wall:>8.2f} {duration / run_wall:>12.0f} {startup:>13.2f} {total:>12.2f}')
     plain, recorded = rows[0][1], rows[1][1]
     print(f'\nrecording adds {100 * (recorded / plain - 1):.0f} % to the run')
+    spread = f'{min(commands):.2f}-{max(commands):.2f}'
+    print(f'whole command `piezo-bench run road --bag`: {statistics.median(commands):.2f} s (range {spread})')
+    recorded_rtf = sorted(duration / r[0] for r in runs[True])
+    print(f'x real time with the recorder, each repeat: {", ".join(f"{x:.0f}" for x in recorded_rtf)}')
     shutil.rmtree(work, ignore_errors=True)
 
 
