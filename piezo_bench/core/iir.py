@@ -1,4 +1,4 @@
-"""The DAQ's digital low-pass: Butterworth design and direct-form-II-transposed filtering.
+"""Recursive filters without scipy.signal: the DAQ's Butterworth low-pass, the road's AR(1).
 
 The same arithmetic as ``scipy.signal.butter``, ``lfilter_zi`` and ``lfilter``, written out
 so that the DAQ node need not import scipy.signal (~0.9 s of CPU at start-up, on a machine

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ParameterError
+from .iir import filter_df2t
 from .linear import expm
 from .params import RoadParams
 
@@ -141,19 +142,10 @@ def _discretise_section(section: _Section, omega_c: float, h: float, integrated:
     )
 
 
-def _first_order_recursion(decay: float, previous: float, drive: FloatArray) -> FloatArray:
-    """``y_k = decay * y_(k-1) + drive_k`` from ``y_(-1) = previous``.
-
-    A plain loop over floats: the same operations as ``scipy.signal.lfilter`` on this filter,
-    so the same bits, without importing scipy.signal (~0.9 s of a node's start-up). A
-    frame of 100 samples takes ~10 us.
-    """
-    out = np.empty(drive.size)
-    y = float(previous)
-    for k, d in enumerate(drive.tolist()):
-        y = d + decay * y
-        out[k] = y
-    return out
+def _first_order(decay: float, previous: float, drive: FloatArray) -> FloatArray:
+    """``y_k = decay * y_(k-1) + drive_k`` from ``y_(-1) = previous`` (an AR(1) section)."""
+    y, _ = filter_df2t(np.array([1.0, 0.0]), np.array([1.0, -decay]), drive, np.array([decay * previous]))
+    return y
 
 
 class RoadGenerator:
@@ -218,11 +210,11 @@ class RoadGenerator:
                 drive_y = sec.noise_cholesky[0, 0] * e[:, 0]
                 y_prev = self._state[j, 0]
                 # y_{k+1} = a y_k + n_y,k
-                y = _first_order_recursion(sec.decay, y_prev, drive_y)
+                y = _first_order(sec.decay, y_prev, drive_y)
                 if self._integrated:
                     y_start = np.concatenate([[y_prev], y[:-1]])  # y_k for each step k
                     drive_x = sec.coupling * y_start + sec.noise_cholesky[1] @ e.T
-                    x = _first_order_recursion(sec.integrator_decay, float(self._state[j, 1]), drive_x)
+                    x = _first_order(sec.integrator_decay, float(self._state[j, 1]), drive_x)
                     height[offset:] += x
                     self._state[j, 1] = x[-1]
                 else:
