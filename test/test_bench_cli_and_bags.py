@@ -395,6 +395,44 @@ def test_identify_reads_bags_reports_and_writes_the_transducer_yaml(tmp_path: Pa
     assert '(C kept at the start value)' in combination
 
 
+def _bag_of_a_known_stack(path: Path, force_kn: float, f_hz: float, seed: int) -> Path:
+    """A 10-cycle UTM sine of a stack that is not the datasheet's, measured with DAQ noise, as a bag."""
+    from piezo_bench.bench.result_bag import write_result_bag
+    from piezo_bench.bench.scenario import json_safe
+    from piezo_bench.core import DaqParams, HysteresisParams, SineExcitation, TransducerParams, simulate_utm
+
+    truth = TransducerParams(
+        coupling_n_per_v=12.0, hysteresis=HysteresisParams((0.08, 0.25, 0.5), (1.5e-6, 1.0e-6, 2.8e-6))
+    )
+    result = simulate_utm(
+        SineExcitation(force_kn * 1e3, f_hz), 10 / f_hz, transducer=truth, daq=DaqParams(noise_v=0.002, seed=seed)
+    )
+    config = {'scenario': 'utm', 'load_kohm': 51.43, 'force_kn': force_kn, 'frequency_hz': f_hz}
+    write_result_bag(path, result.signals, json_safe(result.report.to_dict()), config, 100)
+    return path
+
+
+def test_identify_finds_a_known_stack_from_bags(tmp_path: Path) -> None:
+    """The issue's test, end to end: bags of known parameters through the DAQ (ADC, filter,
+    noise); T back within 5 %, the sum of w within 10 %, b flagged, a held-out 1.5 kN run's
+    current within 5 % RMS."""
+    fit_runs = [(0.5, 1.0), (0.75, 2.0), (1.0, 3.0), (1.25, 5.0)]
+    bags = [_bag_of_a_known_stack(tmp_path / f'fit_{k}', f, hz, k) for k, (f, hz) in enumerate(fit_runs)]
+    held_out = _bag_of_a_known_stack(tmp_path / 'held_out', 1.5, 2.0, 9)
+    result = _cli('identify', *map(str, bags), '--validate', str(held_out), '--out', str(tmp_path / 'fitted.yaml'))
+    assert result.returncode == 0, result.stderr
+    values = {}
+    for line in result.stdout.splitlines():
+        parts = line.split()
+        if len(parts) >= 2 and (parts[0] in ('b', 'T') or parts[0][:2] in ('r_', 'w_')):
+            values[parts[0]] = (float(parts[1]), line)
+    assert values['T'][0] == pytest.approx(12.0, rel=0.05)
+    assert sum(v for name, (v, _) in values.items() if name.startswith('w_')) == pytest.approx(5.3e-6, rel=0.10)
+    assert 'not determined by these data' in values['b'][1]
+    validation = next(line for line in result.stdout.splitlines() if line.startswith('validation'))
+    assert float(validation.split('current RMS error')[1].split('%')[0]) < 5.0
+
+
 def test_identify_needs_a_current(tmp_path: Path) -> None:
     csv = tmp_path / 'no_current.csv'
     t = np.arange(2000) * 1e-3

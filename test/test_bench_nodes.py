@@ -9,6 +9,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -124,16 +125,15 @@ def test_an_invalid_parameter_fails_the_run_naming_node_and_parameter(ros_env: d
         runner.run()
 
 
-def _read_law(env: dict[str, str], extra: list[str]) -> float:
-    """Start the harvester with ``extra`` ROS arguments and read its announced conductance."""
+def _read_latched(env: dict[str, str], node: str, topic: str, msg_type: Any, extra: list[str]) -> Any:
+    """Start ``node`` with ``extra`` ROS arguments and read the first message it latches on ``topic``."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import Float64
 
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'piezo_bench.nodes.harvester', '--ros-args', *extra],
+        [sys.executable, '-m', f'piezo_bench.nodes.{node}', '--ros-args', *extra],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
@@ -141,23 +141,30 @@ def _read_law(env: dict[str, str], extra: list[str]) -> float:
     context = Context()
     rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
     try:
-        node = rclpy.create_node('law_reader', context=context)
-        got: list[float] = []
+        reader = rclpy.create_node('latched_reader', context=context)
+        got: list[Any] = []
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        node.create_subscription(Float64, '/load/law', lambda m: got.append(m.data), qos)
+        reader.create_subscription(msg_type, topic, got.append, qos)
         executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
+        executor.add_node(reader)
         deadline = time.monotonic() + 60.0
         while not got and time.monotonic() < deadline and proc.poll() is None:
             executor.spin_once(timeout_sec=0.1)
         executor.shutdown()
-        node.destroy_node()
+        reader.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
-    assert got, f'no /load/law from the harvester: {err.decode()[-500:]}'
+    assert got, f'no {topic} from the {node}: {err.decode()[-500:]}'
     return got[0]
+
+
+def _read_law(env: dict[str, str], extra: list[str]) -> float:
+    """Start the harvester with ``extra`` ROS arguments and read its announced conductance."""
+    from std_msgs.msg import Float64
+
+    return float(_read_latched(env, 'harvester', '/load/law', Float64, extra).data)
 
 
 def test_parameters_from_yaml_and_overrides_reach_the_node(ros_env: dict[str, str], tmp_path: Path) -> None:
@@ -169,3 +176,23 @@ def test_parameters_from_yaml_and_overrides_reach_the_node(ros_env: dict[str, st
     own = tmp_path / 'mine.yaml'
     own.write_text('harvester:\n  ros__parameters:\n    load:\n      resistance_ohm: 143800.0\n')
     assert _read_law(ros_env, ['--params-file', str(own)]) == pytest.approx(1 / 143800.0)
+
+
+def test_the_transducer_node_loads_what_identify_writes(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """identify --out writes the transducer's parameters file: the node announces its law from it."""
+    from std_msgs.msg import Float64MultiArray
+
+    from piezo_bench.bench.identify_cli import transducer_params_yaml
+    from piezo_bench.core import HysteresisParams, TransducerParams
+    from piezo_bench.frames import decode
+
+    fitted = TransducerParams(
+        coupling_n_per_v=12.0, capacitance_f=3.0e-6, hysteresis=HysteresisParams((0.1, 0.3), (2e-6, 3e-6))
+    )
+    params_file = tmp_path / 'fitted.yaml'
+    params_file.write_text(transducer_params_yaml(fitted), encoding='utf-8')
+    law = decode(
+        _read_latched(ros_env, 'transducer', '/stack/law', Float64MultiArray, ['--params-file', str(params_file)])
+    )
+    stiffness = float(law.channel('stiffness_n_per_m')[0])
+    assert stiffness == pytest.approx(fitted.stiffness_n_per_m + 12.0**2 / 3.0e-6, rel=1e-12)  # k + T^2 / C

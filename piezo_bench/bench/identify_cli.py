@@ -11,7 +11,7 @@ import numpy as np
 from ..bag import BagError, read_frame_topics
 from .csvio import InputFileError
 
-__all__ = ['measurement_from_bag', 'run_identify']
+__all__ = ['measurement_from_bag', 'run_identify', 'transducer_params_yaml']
 
 
 def measurement_from_bag(bag: Path, load_kohm: float | None = None, need_stroke: bool = True) -> Any:
@@ -51,7 +51,7 @@ def measurement_from_bag(bag: Path, load_kohm: float | None = None, need_stroke:
     return Measurement(t, force, x, i, float(kohm) * 1e3, str(bag))
 
 
-def _yaml(params: Any) -> str:
+def transducer_params_yaml(params: Any) -> str:
     """The transducer node's parameters file for ``params``."""
     hyst = params.hysteresis
     lines = [
@@ -100,14 +100,16 @@ def run_identify(
         kept = [name for name in combo if name in result.undetermined]
         held = f' ({", ".join(kept)} kept at the start value)' if kept else ''
         lines.append(f'determined only in combination: {", ".join(combo)}{held}')
-    lines.append(f'collinearity index of the fitted set: {result.collinearity:.1f} (above 20: not separable)')
+    lines.append(
+        f'collinearity index of the fitted set: {result.collinearity:.1f} (a set above 20 is reported as a combination)'
+    )
     for run in held_out:
         _, i_hat = predict(result.params, run)
         rms = float(np.sqrt(np.mean((run.current_a - i_hat) ** 2) / np.mean(run.current_a**2)))
         lines.append(f'validation {run.name}: current RMS error {100 * rms:.2f} %')
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(_yaml(result.params), encoding='utf-8')
+        out.write_text(transducer_params_yaml(result.params), encoding='utf-8')
         lines.append(f'parameters written to {out} (transducer --ros-args --params-file {out})')
     if plot_dir is not None:
         lines.append(f'plot written to {_plot(result.params, [*runs, *held_out], plot_dir)}')
