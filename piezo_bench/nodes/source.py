@@ -1,12 +1,13 @@
 """The base of the nodes that own sim time: road generator, UTM and player.
 
 A source emits frame ``k`` only while it holds credit: ``k <= min(done of each sink) +
-window``, where the sinks (the efficiency monitor, the recorder) report each frame they have
-finished on ``/bench/credit``. It starts on the runner's ``/bench/start`` (or by itself
-with ``autostart``, once its inputs are matched), publishes ``/clock`` at the first sample
-of a frame, at most every ``clock_period_s`` of wall time (each reader of ``/clock`` costs
-the publisher; no model reads the clock, frames carry their own time), and the number of
-frames on ``/bench/end`` after the last one.
+window``, where the sinks (the efficiency monitor, the recorder) report on ``/bench/credit``
+the frames they have finished, a quarter window at a time. It starts on the runner's
+``/bench/start`` (or by itself with ``autostart``, once its inputs are matched), publishes
+``/clock`` at the first sample of a frame, at most every ``clock_period_s`` of wall time
+(default 50 ms: every node reads ``/clock`` and each reader costs the publisher; no model
+reads the clock, frames carry their own time), and the number of frames on ``/bench/end``
+after the last one.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ class FrameSource(BenchNode):
         self.real_time = bool(self._declare('real_time', False, 'pace frames to the wall clock'))
         self.autostart = bool(self._declare('autostart', False, 'start without the runner once inputs match'))
         self.clock_period_s = float(
-            self._declare('clock_period_s', 0.02, 'least wall time between /clock messages [s]', (0.0, 10.0))
+            self._declare('clock_period_s', 0.05, 'least wall time between /clock messages [s]', (0.0, 10.0))
         )
         self._last_clock_wall = -1e9
         sinks = self._declare('sinks', ['efficiency_monitor'], 'nodes whose credit gates the source')
