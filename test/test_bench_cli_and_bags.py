@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -463,3 +464,90 @@ def test_an_existing_bag_is_never_overwritten(tmp_path: Path, args: list[str]) -
     replay = _cli('replay', str(bag), '--record', str(bag))
     assert replay.returncode == 2
     assert 'exists already' in replay.stderr
+
+
+FITTED_STACK = """transducer:
+  ros__parameters:
+    stack:
+      mass_kg: 0.0158
+      damping_n_s_per_m: 885.6
+      stiffness_n_per_m: 2.596e8
+      capacitance_f: 3.0e-6
+      coupling_n_per_v: 12.0
+      hysteresis:
+        enabled: true
+        thresholds_v: [0.1, 0.3]
+        slopes_f: [2.0e-6, 3.0e-6]
+"""
+
+
+def test_stack_params_files_round_trip_and_bad_ones_are_named(tmp_path: Path) -> None:
+    from piezo_bench.bench.csvio import InputFileError
+    from piezo_bench.bench.stack_params import read_stack_params, transducer_params_yaml
+    from piezo_bench.core import HysteresisParams, TransducerParams
+
+    for params in (
+        TransducerParams(coupling_n_per_v=12.0, hysteresis=HysteresisParams((0.1, 0.3), (2e-6, 3e-6))),
+        TransducerParams(hysteresis=HysteresisParams.disabled()),
+    ):
+        path = tmp_path / 'stack.yaml'
+        path.write_text(transducer_params_yaml(params))
+        assert read_stack_params(path) == params
+    cases = {
+        'missing.yaml': None,
+        'not_yaml.yaml': 'transducer: [unclosed\n',
+        'other.yaml': 'harvester:\n  ros__parameters:\n    load:\n      resistance_ohm: 1.0\n',
+        'unknown.yaml': FITTED_STACK.replace('mass_kg', 'massa_kg'),
+        'negative.yaml': FITTED_STACK.replace('capacitance_f: 3.0e-6', 'capacitance_f: -3.0e-6'),
+    }
+    needles = {
+        'missing.yaml': 'cannot read the stack parameters',
+        'not_yaml.yaml': 'not YAML',
+        'other.yaml': 'no transducer: ros__parameters: stack: section',
+        'unknown.yaml': 'unknown stack parameter(s) stack.massa_kg',
+        'negative.yaml': 'capacitance_f',
+    }
+    for name, text in cases.items():
+        path = tmp_path / name
+        if text is not None:
+            path.write_text(text)
+        with pytest.raises(InputFileError, match=re.escape(needles[name])):
+            read_stack_params(path)
+    result = _cli('run', 'utm', '--engine', 'inprocess', '--stack-params', str(tmp_path / 'negative.yaml'))
+    assert result.returncode == 2
+    assert 'capacitance_f' in result.stderr
+    assert 'Traceback' not in result.stderr
+
+
+def test_run_with_the_stack_identify_wrote_through_both_engines(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """--stack-params gives both engines the fitted stack; the nodes still equal the engine."""
+    from piezo_bench.core import HysteresisParams, SineExcitation, TransducerParams, simulate_utm
+
+    stack_file = tmp_path / 'fitted.yaml'
+    stack_file.write_text(FITTED_STACK)
+    stack = TransducerParams(
+        capacitance_f=3.0e-6, coupling_n_per_v=12.0, hysteresis=HysteresisParams((0.1, 0.3), (2e-6, 3e-6))
+    )
+    expected = simulate_utm(SineExcitation(1000.0, 2.0), 2.0, transducer=stack).report.to_dict()
+    datasheet = simulate_utm(SineExcitation(1000.0, 2.0), 2.0).report.to_dict()
+    assert abs(expected['ideal']['P_ele_W'] / datasheet['ideal']['P_ele_W'] - 1.0) > 0.05  # another stack indeed
+    reports = {}
+    for engine in ('inprocess', 'nodes'):
+        out = tmp_path / f'{engine}.json'
+        args = ['run', 'utm', '--duration-s', '2', '--engine', engine, '--stack-params', str(stack_file)]
+        args += ['--bag', str(tmp_path / f'{engine}_bag')]
+        result = _cli(*args, '--report-json', str(out), '--domain-id', os.environ['ROS_DOMAIN_ID'], env=ros_env)
+        assert result.returncode == 0, result.stderr
+        reports[engine] = json.loads(out.read_text())
+    stack_file.unlink()  # a replay takes the stack from the bag, not from the file
+    replayed = tmp_path / 'replayed.json'
+    domain = os.environ['ROS_DOMAIN_ID']
+    result = _cli(
+        'replay', str(tmp_path / 'nodes_bag'), '--report-json', str(replayed), '--domain-id', domain, env=ros_env
+    )
+    assert result.returncode == 0, result.stderr
+    reports['replay'] = json.loads(replayed.read_text())
+    for engine, report in reports.items():
+        assert report['config']['stack']['coupling_n_per_v'] == 12.0
+        for name in ('P_ele_W', 'P_mec_net_W', 'P_mec_in_W', 'eta_P'):
+            assert report['ideal'][name] == pytest.approx(expected['ideal'][name], rel=1e-9), (engine, name)

@@ -182,7 +182,7 @@ def test_the_transducer_node_loads_what_identify_writes(ros_env: dict[str, str],
     """identify --out writes the transducer's parameters file: the node announces its law from it."""
     from std_msgs.msg import Float64MultiArray
 
-    from piezo_bench.bench.identify_cli import transducer_params_yaml
+    from piezo_bench.bench.stack_params import transducer_params_yaml
     from piezo_bench.core import HysteresisParams, TransducerParams
     from piezo_bench.frames import decode
 

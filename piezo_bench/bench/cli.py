@@ -15,6 +15,7 @@ from .csvio import InputFileError, write_columns
 from .runner import SOURCES as SOURCE_OF
 from .runner import BenchError, BenchRunner
 from .scenario import RunConfig, json_safe, report_dict, run_inprocess
+from .stack_params import read_stack_params, stack_from_dict
 from .tables import format_report
 
 __all__ = ['build_parser', 'main']
@@ -30,6 +31,12 @@ def _add_common_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--report-json', type=Path, default=None, help='write the report as JSON here')
     parser.add_argument('--engine', choices=ENGINES, default=ENGINES[0], help='how to run the models')
     parser.add_argument('--substeps', type=int, default=1, help='exact sub-steps per sample')
+    parser.add_argument(
+        '--stack-params',
+        type=Path,
+        default=None,
+        help="the stack's parameters (a transducer YAML, e.g. identify --out)",
+    )
     parser.add_argument('--bag', type=Path, default=None, help='record every topic into this bag directory')
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap', help='bag storage format')
     parser.add_argument('--real-time', action='store_true', help='pace the source to the wall clock')
@@ -116,6 +123,8 @@ def _replay_config(stored: dict[str, object], topic: str) -> RunConfig:
     known['scenario'] = 'road' if topic == '/road/height' else 'utm'
     for key in ('road_profile', 'profile'):
         known.pop(key, None)  # the player is the source; these only described the original one
+    if isinstance(stored.get('stack'), dict):
+        known['stack'] = stack_from_dict(stored['stack'])  # type: ignore[arg-type]
     if stored.get('scenario') == 'measurement' or known.get('waveform') == 'profile':
         known['waveform'] = 'sine'  # the monitor's period is set from the bag below
     return RunConfig(**known)  # type: ignore[arg-type]
@@ -221,6 +230,7 @@ def _config_from_args(args: argparse.Namespace) -> RunConfig:
         'frame_size': args.frame_size,
         'substeps': args.substeps,
         'real_time': args.real_time,
+        'stack': read_stack_params(args.stack_params) if args.stack_params is not None else None,
     }
     if args.scenario == 'road':
         return RunConfig(**common, road_class=args.road_class, speed_kmh=args.speed_kmh, road_profile=args.road_profile)

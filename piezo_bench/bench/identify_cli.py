@@ -10,8 +10,9 @@ import numpy as np
 
 from ..bag import BagError, read_frame_topics
 from .csvio import InputFileError
+from .stack_params import transducer_params_yaml
 
-__all__ = ['measurement_from_bag', 'run_identify', 'transducer_params_yaml']
+__all__ = ['measurement_from_bag', 'run_identify']
 
 
 def measurement_from_bag(bag: Path, load_kohm: float | None = None, need_stroke: bool = True) -> Any:
@@ -49,26 +50,6 @@ def measurement_from_bag(bag: Path, load_kohm: float | None = None, need_stroke:
         msg = f'{bag}: the bag does not say the load resistance; give --load-kohm'
         raise InputFileError(msg)
     return Measurement(t, force, x, i, float(kohm) * 1e3, str(bag))
-
-
-def transducer_params_yaml(params: Any) -> str:
-    """The transducer node's parameters file for ``params``."""
-    hyst = params.hysteresis
-    lines = [
-        'transducer:',
-        '  ros__parameters:',
-        '    stack:',
-        f'      mass_kg: {params.mass_kg!r}',
-        f'      damping_n_s_per_m: {float(params.damping_n_s_per_m)!r}',
-        f'      stiffness_n_per_m: {float(params.stiffness_n_per_m)!r}',
-        f'      capacitance_f: {float(params.capacitance_f)!r}',
-        f'      coupling_n_per_v: {float(params.coupling_n_per_v)!r}',
-        '      hysteresis:',
-        '        enabled: true',
-        f'        thresholds_v: [{", ".join(repr(float(v)) for v in hyst.thresholds_v)}]',
-        f'        slopes_f: [{", ".join(repr(float(v)) for v in hyst.slopes_f)}]',
-    ]
-    return '\n'.join(lines) + '\n'
 
 
 def run_identify(
@@ -110,7 +91,9 @@ def run_identify(
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(transducer_params_yaml(result.params), encoding='utf-8')
-        lines.append(f'parameters written to {out} (transducer --ros-args --params-file {out})')
+        lines.append(
+            f'parameters written to {out} (run ... --stack-params {out}, or transducer --ros-args --params-file {out})'
+        )
     if plot_dir is not None:
         lines.append(f'plot written to {_plot(result.params, [*runs, *held_out], plot_dir)}')
     return '\n'.join(lines)

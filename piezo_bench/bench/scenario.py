@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..core.errors import ParameterError
-from ..core.params import DaqParams, LoadParams, RoadParams
+from ..core.params import DaqParams, LoadParams, RoadParams, TransducerParams
 from ..core.utm import Excitation, ProfileExcitation, SineExcitation, StepExcitation
 
 if TYPE_CHECKING:  # the engines load numba and scipy: only when a run needs them
@@ -42,6 +42,8 @@ class RunConfig:
     frequency_hz: float = 2.0
     cycles: int = 10
     profile: str | None = None
+    # the stack: Table 5 unless given (``--stack-params``, e.g. what identify fitted)
+    stack: TransducerParams | None = None
     # runtime
     real_time: bool = False
     substeps: int = 1
@@ -149,9 +151,12 @@ class RunConfig:
             'real_time': self.real_time,
         }
         period = self.period_s()
+        from .stack_params import stack_overrides
+
+        stack = stack_overrides(self.stack) if self.stack is not None else {}
         overrides: dict[str, dict[str, Any]] = {
             'harvester': {'load.resistance_ohm': self.load_kohm * 1e3},
-            'transducer': {'substeps': self.substeps},
+            'transducer': {'substeps': self.substeps, **stack},
             'efficiency_monitor': {'period_s': 0.0 if period is None else float(period)},
         }
         if self.scenario == 'road':
@@ -189,11 +194,14 @@ def run_inprocess(config: RunConfig) -> tuple[SimulationResult, dict[str, Any]]:
     duration = config.resolved_duration_s()
     daq = DaqParams(sample_rate_hz=config.sample_rate_hz)
     if config.scenario == 'road':
-        result = simulate_road(config.road_source(), duration, load=config.load, daq=daq, substeps=config.substeps)
+        result = simulate_road(
+            config.road_source(), duration, transducer=config.stack, load=config.load, daq=daq, substeps=config.substeps
+        )
     else:
         result = simulate_utm(
             config.excitation(),
             duration,
+            transducer=config.stack,
             load=config.load,
             daq=daq,
             sample_rate_hz=config.sample_rate_hz,

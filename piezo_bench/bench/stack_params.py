@@ -1,0 +1,94 @@
+"""The stack's parameters as a ``transducer`` node parameters file: written by `identify`,
+read by ``run --stack-params`` (both engines), loaded by the node with ``--params-file``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..core.errors import ParameterError
+from ..core.params import HysteresisParams, TransducerParams
+from .csvio import InputFileError
+
+__all__ = ['read_stack_params', 'stack_from_dict', 'stack_overrides', 'transducer_params_yaml']
+
+_SCALARS = ('mass_kg', 'damping_n_s_per_m', 'stiffness_n_per_m', 'capacitance_f', 'coupling_n_per_v')
+_HYSTERESIS = ('enabled', 'thresholds_v', 'slopes_f')
+
+
+def transducer_params_yaml(params: TransducerParams) -> str:
+    """The transducer node's parameters file for ``params``."""
+    hyst = params.hysteresis
+    lines = ['transducer:', '  ros__parameters:', '    stack:']
+    lines += [f'      {name}: {float(getattr(params, name))!r}' for name in _SCALARS]
+    lines += [
+        '      hysteresis:',
+        f'        enabled: {"true" if hyst.n_operators else "false"}',
+        f'        thresholds_v: [{", ".join(repr(float(v)) for v in hyst.thresholds_v)}]',
+        f'        slopes_f: [{", ".join(repr(float(v)) for v in hyst.slopes_f)}]',
+    ]
+    return '\n'.join(lines) + '\n'
+
+
+def read_stack_params(path: str | Path) -> TransducerParams:
+    """The stack of a transducer parameters file; a one-line `InputFileError` names what is wrong."""
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text(encoding='utf-8'))
+    except OSError as exc:
+        msg = f'{path}: cannot read the stack parameters ({exc.strerror or exc})'
+        raise InputFileError(msg) from None
+    except yaml.YAMLError as exc:
+        msg = f'{path}: not YAML ({str(exc).splitlines()[0]})'
+        raise InputFileError(msg) from None
+    try:
+        stack = document['transducer']['ros__parameters']['stack']
+    except (KeyError, TypeError):
+        msg = f'{path}: no transducer: ros__parameters: stack: section (as identify --out writes it)'
+        raise InputFileError(msg) from None
+    if not isinstance(stack, dict):
+        msg = f'{path}: transducer.ros__parameters.stack must be a mapping'
+        raise InputFileError(msg)
+    hysteresis = stack.get('hysteresis', {})
+    unknown = [k for k in stack if k not in (*_SCALARS, 'hysteresis')]
+    unknown += [f'hysteresis.{k}' for k in (hysteresis if isinstance(hysteresis, dict) else {}) if k not in _HYSTERESIS]
+    if unknown or not isinstance(hysteresis, dict):
+        what = ', '.join(f'stack.{k}' for k in unknown) or 'stack.hysteresis (not a mapping)'
+        msg = f'{path}: unknown stack parameter(s) {what}'
+        raise InputFileError(msg)
+    defaults = TransducerParams()
+    try:
+        values: dict[str, Any] = {name: float(stack.get(name, getattr(defaults, name))) for name in _SCALARS}
+        if hysteresis.get('enabled', True):
+            thresholds = tuple(float(v) for v in hysteresis.get('thresholds_v', defaults.hysteresis.thresholds_v))
+            slopes = tuple(float(v) for v in hysteresis.get('slopes_f', defaults.hysteresis.slopes_f))
+            values['hysteresis'] = HysteresisParams(thresholds, slopes)
+        else:
+            values['hysteresis'] = HysteresisParams.disabled()
+        return TransducerParams(**values)
+    except (TypeError, ValueError) as exc:  # ParameterError is a ValueError and names the field
+        prefix = '' if isinstance(exc, ParameterError) else 'a value is not a number: '
+        msg = f'{path}: {prefix}{exc}'
+        raise InputFileError(msg) from None
+
+
+def stack_overrides(params: TransducerParams) -> dict[str, Any]:
+    """``-p`` overrides that give the transducer node ``params``."""
+    hyst = params.hysteresis
+    out: dict[str, Any] = {f'stack.{name}': float(getattr(params, name)) for name in _SCALARS}
+    out['stack.hysteresis.enabled'] = bool(hyst.n_operators)
+    if hyst.n_operators:
+        out['stack.hysteresis.thresholds_v'] = [float(v) for v in hyst.thresholds_v]
+        out['stack.hysteresis.slopes_f'] = [float(v) for v in hyst.slopes_f]
+    return out
+
+
+def stack_from_dict(values: dict[str, Any]) -> TransducerParams:
+    """`TransducerParams` from its ``dataclasses.asdict`` form (a run's stored configuration)."""
+    hyst = values['hysteresis']
+    return TransducerParams(
+        **{name: float(values[name]) for name in _SCALARS},
+        hysteresis=HysteresisParams(tuple(hyst['thresholds_v']), tuple(hyst['slopes_f'])),
+    )
