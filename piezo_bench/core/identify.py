@@ -9,8 +9,8 @@ with the measured ones by the paper's cost (eq. 17)::
 minimised over log-parameters within bounds (a factor ``bound_factor`` around the
 start) from several starts. The uncertainty comes from the Jacobian at the optimum.
 
-What the data cannot determine is judged from the problem, not from a list, at the start
-and at the optimum:
+What the data cannot determine is judged from the problem, not from a list, at the
+optimum of each fit (a start far from the truth can look degenerate where the data are not):
 
 - *Too weak*: a singular direction of the log-scaled Jacobian along which the noise
   spreads the estimate beyond 50 % (1 sigma). One parameter alone: it is undetermined
@@ -265,7 +265,7 @@ def identify(
     while True:
         free = [j for j in all_free if j not in held]
         cost = float(np.sum(residuals(theta) ** 2))
-        found = _weak_directions([jacobian(theta0)[:, free], jacobian(theta)[:, free]], cost)
+        found = _weak_directions([jacobian(theta)[:, free]], cost)  # judged where the fit ended
         to_hold = [
             free[j]
             for j in range(len(free))
