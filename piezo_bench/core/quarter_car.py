@@ -32,6 +32,10 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
+#: The car's states ``[x1, x1', x2, x2']`` and the stack's ``[x, x']``, in every model's order.
+_CAR_STATES = ('unsprung_displacement', 'unsprung_velocity', 'sprung_displacement', 'sprung_velocity')
+_STACK_STATES = ('stack_compression', 'stack_velocity')
+
 
 def _unit(n: int, i: int) -> FloatArray:
     e = np.zeros(n)
@@ -39,51 +43,62 @@ def _unit(n: int, i: int) -> FloatArray:
     return e
 
 
+def _car_rows(car: QuarterCarParams, strut: FloatArray, passed_on: FloatArray) -> FloatArray:
+    """``A`` with the car's rows filled, for states that start ``[x1, x1', x2, x2']``.
+
+    ``strut`` is the row of the strut force ``F`` on the sprung mass (eq. 19), ``passed_on``
+    the row of the force the stack passes on to the unsprung mass (eq. 18).
+    """
+    ns = strut.size
+    tyre = np.zeros(ns)
+    tyre[0], tyre[1] = -car.tyre_stiffness_n_per_m, -car.tyre_damping_n_s_per_m
+    a = np.zeros((ns, ns))
+    a[0, 1] = 1.0
+    a[1] = (tyre - passed_on) / car.unsprung_mass_kg  # eq. 18
+    a[2, 3] = 1.0
+    a[3] = strut / car.sprung_mass_kg  # eq. 19
+    return a
+
+
+def _road_inputs(car: QuarterCarParams, ns: int, n_inputs: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``B``, ``B_d`` with the road ``x0`` as input 0 (the tyre's k1 x0 + b1 x0'), and the initial
+    state map that starts the car at rest on the road's first height."""
+    m1 = car.unsprung_mass_kg
+    b_in = np.zeros((ns, n_inputs))
+    b_in[1, 0] = car.tyre_stiffness_n_per_m / m1
+    b_rate = np.zeros((ns, n_inputs))
+    b_rate[1, 0] = car.tyre_damping_n_s_per_m / m1
+    init = np.zeros((ns, n_inputs - 1))
+    init[0, 0] = init[2, 0] = 1.0
+    return b_in, b_rate, init
+
+
 def build_road_model(car: QuarterCarParams, stack: TransducerParams, conductance_s: float) -> CoupledModel:
     """Quarter car and stack coupled tightly: states ``[x1, x1', x2, x2', x, x', v_t]``.
 
     Known input: the road height ``x0`` [m].
     """
-    m1, m2 = car.unsprung_mass_kg, car.sprung_mass_kg
-    k1, k2 = car.tyre_stiffness_n_per_m, car.spring_stiffness_n_per_m
-    b1, b2 = car.tyre_damping_n_s_per_m, car.strut_damping_n_s_per_m
+    k2, b2 = car.spring_stiffness_n_per_m, car.strut_damping_n_s_per_m
     m, b, k = stack.mass_kg, stack.damping_n_s_per_m, stack.stiffness_n_per_m
     c, t, g = stack.capacitance_f, stack.coupling_n_per_v, conductance_s
     ns = 7
     strut = np.array([k2, b2, -k2, -b2, -k2, -b2, 0.0])  # F (eq. 19)
     passed_on = np.array([0.0, 0.0, 0.0, 0.0, k, b, t])  # F_tr = k x + b x' + T v_t
-    a = np.zeros((ns, ns))
-    a[0, 1] = 1.0
-    a[1] = (-passed_on + np.array([-k1, -b1, 0, 0, 0, 0, 0])) / m1  # eq. 18
-    a[2, 3] = 1.0
-    a[3] = strut / m2  # eq. 19
+    a = _car_rows(car, strut, passed_on)
     a[4, 5] = 1.0
     a[5] = (strut - passed_on) / m  # eq. 3 with the strut force as F
     a[6, 5] = t / c
     a[6, 6] = -g / c
-    b_in = np.zeros((ns, 2))  # inputs [x0, v_h]
-    b_in[1, 0] = k1 / m1
+    b_in, b_rate, init = _road_inputs(car, ns, 2)  # inputs [x0, v_h]
     b_in[6, 1] = g / c
-    b_rate = np.zeros((ns, 2))
-    b_rate[1, 0] = b1 / m1  # b1 x0'
     system = FohSystem(a=a, b=b_in, b_rate=b_rate)
     nz = system.n_augmented  # [s(7), x0, v_h, dx0, dv_h]
     force = np.concatenate([strut, np.zeros(nz - ns)])
     velocity = _unit(nz, 5)
     voltage = _unit(nz, 6) - _unit(nz, 8)
-    init = np.zeros((ns, 1))
-    init[0, 0] = init[2, 0] = 1.0  # at rest on the road's first height
     return CoupledModel(
         system=system,
-        state_names=(
-            'unsprung_displacement',
-            'unsprung_velocity',
-            'sprung_displacement',
-            'sprung_velocity',
-            'stack_compression',
-            'stack_velocity',
-            'internal_voltage',
-        ),
+        state_names=(*_CAR_STATES, *_STACK_STATES, 'internal_voltage'),
         known_names=('road_height',),
         output_rows={
             'road_height': _unit(nz, 7),
@@ -132,40 +147,22 @@ def build_strut_plant_model(car: QuarterCarParams, law: StackLaw) -> CoupledMode
     States ``[x1, x1', x2, x2', x, x']``; known inputs: road height ``x0`` [m] and the
     stack's residual force ``f_r`` [N] (piecewise linear).
     """
-    m1, m2 = car.unsprung_mass_kg, car.sprung_mass_kg
-    k1, k2 = car.tyre_stiffness_n_per_m, car.spring_stiffness_n_per_m
-    b1, b2 = car.tyre_damping_n_s_per_m, car.strut_damping_n_s_per_m
+    k2, b2 = car.spring_stiffness_n_per_m, car.strut_damping_n_s_per_m
     m, b, k = law.mass_kg, law.damping_n_s_per_m, law.stiffness_n_per_m
     ns = 6
     strut = np.array([k2, b2, -k2, -b2, -k2, -b2])  # F (eq. 19)
     passed_on = np.array([0.0, 0.0, 0.0, 0.0, k, b])  # F_tr = k_oc x + b x' + f_r
-    a = np.zeros((ns, ns))
-    a[0, 1] = 1.0
-    a[1] = (-passed_on + np.array([-k1, -b1, 0, 0, 0, 0])) / m1  # eq. 18
-    a[2, 3] = 1.0
-    a[3] = strut / m2  # eq. 19
+    a = _car_rows(car, strut, passed_on)
     a[4, 5] = 1.0
     a[5] = (strut - passed_on) / m  # eq. 3 with the open-circuit law
-    b_in = np.zeros((ns, 3))  # inputs [x0, f_r, v_h (unused)]
-    b_in[1, 0] = k1 / m1
-    b_in[1, 1] = -1.0 / m1
+    b_in, b_rate, init = _road_inputs(car, ns, 3)  # inputs [x0, f_r, v_h (unused)]
+    b_in[1, 1] = -1.0 / car.unsprung_mass_kg
     b_in[5, 1] = -1.0 / m
-    b_rate = np.zeros((ns, 3))
-    b_rate[1, 0] = b1 / m1
     system = FohSystem(a=a, b=b_in, b_rate=b_rate)
     nz = system.n_augmented
-    init = np.zeros((ns, 2))
-    init[0, 0] = init[2, 0] = 1.0
     return CoupledModel(
         system=system,
-        state_names=(
-            'unsprung_displacement',
-            'unsprung_velocity',
-            'sprung_displacement',
-            'sprung_velocity',
-            'stack_compression',
-            'stack_velocity',
-        ),
+        state_names=(*_CAR_STATES, *_STACK_STATES),
         known_names=('road_height', 'residual_force'),
         output_rows={'force': np.concatenate([strut, np.zeros(nz - ns)])},
         energy_weights=(),
@@ -183,30 +180,20 @@ def build_rigid_plant_model(car: QuarterCarParams) -> CoupledModel:
     The stack passes on the strut force (its inertia neglected).
     """
     m1, m2 = car.unsprung_mass_kg, car.sprung_mass_kg
-    k1, k2 = car.tyre_stiffness_n_per_m, car.spring_stiffness_n_per_m
-    b1, b2 = car.tyre_damping_n_s_per_m, car.strut_damping_n_s_per_m
+    k2, b2 = car.spring_stiffness_n_per_m, car.strut_damping_n_s_per_m
     ns = 4
     strut_states = np.array([k2, b2, -k2, -b2])
-    a = np.zeros((ns, ns))
-    a[0, 1] = 1.0
-    a[1] = (np.array([-k1, -b1, 0.0, 0.0]) - strut_states) / m1
-    a[2, 3] = 1.0
-    a[3] = strut_states / m2
-    b_in = np.zeros((ns, 3))  # inputs [x0, x, v_h (unused)]
-    b_in[1, 0] = k1 / m1
+    a = _car_rows(car, strut_states, strut_states)  # the stack passes the strut force on
+    b_in, b_rate, init = _road_inputs(car, ns, 3)  # inputs [x0, x, v_h (unused)]
     b_in[1, 1] = k2 / m1
     b_in[3, 1] = -k2 / m2
-    b_rate = np.zeros((ns, 3))
-    b_rate[1, 0] = b1 / m1
     b_rate[1, 1] = b2 / m1
     b_rate[3, 1] = -b2 / m2
     system = FohSystem(a=a, b=b_in, b_rate=b_rate)
     nz = system.n_augmented
-    init = np.zeros((ns, 2))
-    init[0, 0] = init[2, 0] = 1.0
     return CoupledModel(
         system=system,
-        state_names=('unsprung_displacement', 'unsprung_velocity', 'sprung_displacement', 'sprung_velocity'),
+        state_names=_CAR_STATES,
         known_names=('road_height', 'stack_compression'),
         output_rows={'force': np.concatenate([strut_states, [0.0, -k2, 0.0], np.zeros(3)])},
         energy_weights=(),
