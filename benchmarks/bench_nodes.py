@@ -33,6 +33,27 @@ def _node_run(config: RunConfig, bag: Path | None, domain: int) -> tuple[float, 
     return outcome.run_wall_s, outcome.startup_s, time.monotonic() - started
 
 
+def _cpu_per_frame(config: RunConfig, work: Path, repeats: int) -> None:
+    """Each node's CPU per frame while the run goes, with the recorder: less noisy than wall time."""
+    per_frame: dict[str, list[float]] = {}
+    for i in range(repeats):
+        outcome = BenchRunner(
+            config.scenario,
+            config.node_overrides(),
+            bag=work / f'cpu_{i}',
+            domain_id=190 + i,
+            total_frames=config.total_frames(),
+        ).run()
+        for name, cpu in outcome.node_cpu_s.items():
+            if cpu is not None:
+                per_frame.setdefault(name, []).append(1e3 * cpu / config.total_frames())
+    medians = {name: statistics.median(v) for name, v in per_frame.items()}
+    print(f'\nCPU per 100-sample frame while running, with the recorder (ms, median of {repeats}):')
+    for name, ms in sorted(medians.items(), key=lambda kv: -kv[1]):
+        print(f'  {name:<20} {ms:6.3f}')
+    print(f'  {"all nodes":<20} {sum(medians.values()):6.3f}')
+
+
 def _cli_run(duration: float, bag: Path, domain: int) -> float:
     command = [sys.executable, '-m', 'piezo_bench.bench.cli', 'run', 'road', '--duration-s', f'{duration:g}']
     command += ['--seed', '1', '--bag', str(bag), '--domain-id', str(domain)]
@@ -82,6 +103,8 @@ def main() -> None:
     print(f'whole command `piezo-bench run road --bag`: {statistics.median(commands):.2f} s (range {spread})')
     recorded_rtf = sorted(duration / r[0] for r in runs[True])
     print(f'x real time with the recorder, each repeat: {", ".join(f"{x:.0f}" for x in recorded_rtf)}')
+    if Path('/proc/self/stat').exists():
+        _cpu_per_frame(config, work, args.repeats)
     shutil.rmtree(work, ignore_errors=True)
 
 

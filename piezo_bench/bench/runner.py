@@ -113,6 +113,16 @@ class NodeProcess:
     def exit_code(self) -> int | None:
         return None if self.process is None else self.process.poll()
 
+    def cpu_seconds(self) -> float | None:
+        """User plus system CPU time the node has used so far (from /proc; ``None`` without it)."""
+        if self.process is None:
+            return None
+        try:
+            fields = Path(f'/proc/{self.pid}/stat').read_text().rsplit(')', 1)[1].split()
+        except (OSError, IndexError):
+            return None
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
     def log_tail(self, lines: int = 6) -> str:
         try:
             text = self.log_path.read_text(errors='replace').strip().splitlines()
@@ -159,6 +169,7 @@ class RunOutcome:
     total_wall_s: float
     exit_codes: dict[str, int | None]
     log_dir: Path
+    node_cpu_s: dict[str, float | None] = field(default_factory=dict)  # CPU from the go signal to the report
 
 
 class BenchRunner:
@@ -289,12 +300,14 @@ class BenchRunner:
                 self._check_stop()
             monitor = _GraphMonitor(self.domain_id, self.config_json, env.get('FASTRTPS_DEFAULT_PROFILES_FILE'))
             self._wait_ready(monitor, started)
+            cpu_at_go = {node.name: node.cpu_seconds() for node in self.nodes}
             go = time.monotonic()
             self.started_at = go
             monitor.start()
             report = self._watch(monitor)
             self._wait_recorder(monitor)
             run_wall = time.monotonic() - go
+            node_cpu = {node.name: _difference(node.cpu_seconds(), cpu_at_go[node.name]) for node in self.nodes}
         except BaseException:
             self.stop_all()
             if monitor is not None:
@@ -314,6 +327,7 @@ class BenchRunner:
             total_wall_s=time.monotonic() - started,
             exit_codes=codes,
             log_dir=self.log_dir,
+            node_cpu_s=node_cpu,
         )
 
     def _node(self, name: str) -> NodeProcess:
@@ -385,6 +399,10 @@ class BenchRunner:
         for node in self.nodes:
             codes[node.name] = node.stop()
         return codes
+
+
+def _difference(end: float | None, start: float | None) -> float | None:
+    return None if end is None or start is None else end - start
 
 
 class _GraphMonitor:
