@@ -40,6 +40,9 @@ def test_utm_run_through_every_node_equals_the_inprocess_engine(ros_env: dict[st
             assert outcome.report[kind][name] == pytest.approx(expected[kind][name], rel=1e-12), (kind, name)
     assert outcome.report['energy_balance']['relative_residual'] < 5e-3
     assert set(outcome.exit_codes.values()) == {0}
+    if Path('/proc/self/stat').exists():  # each node's CPU during the run, for the benchmark
+        assert set(outcome.node_cpu_s) == set(outcome.exit_codes)
+        assert all(cpu is not None and 0.0 <= cpu < outcome.run_wall_s * 2 + 1.0 for cpu in outcome.node_cpu_s.values())
 
 
 def test_road_run_through_every_node_is_deterministic_and_matches_the_engines(
