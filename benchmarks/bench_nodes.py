@@ -94,9 +94,12 @@ def main() -> None:
             walls.append(time.perf_counter() - t)
         rows.append((label, statistics.median(walls), 0.0, statistics.median(walls)))
     print(f'{duration:.0f} s class C road, 1 kHz, 100-sample frames; median of {args.repeats}')
-    print(f'{"case":<42} {"run (s)":>8} {"x real time":>12} {"start-up (s)":>13} {"command (s)":>12}')
+    print(f'{"case":<42} {"run (s)":>8} {"x real time":>12} {"start-up (s)":>13} {"runner (s)":>11}')
     for label, run_wall, startup, total in rows:
-        print(f'{label:<42} {run_wall:>8.2f} {duration / run_wall:>12.0f} {startup:>13.2f} {total:>12.2f}')
+        print(f'{label:<42} {run_wall:>8.2f} {duration / run_wall:>12.0f} {startup:>13.2f} {total:>11.2f}')
+    for label, record in cases:
+        each = ', '.join(f'{t:.2f}' for _, _, t in runs[record])
+        print(f'runner total, each repeat, {label}: {each}')
     plain, recorded = rows[0][1], rows[1][1]
     print(f'\nrecording adds {100 * (recorded / plain - 1):.0f} % to the run')
     spread = f'{min(commands):.2f}-{max(commands):.2f}'
