@@ -228,10 +228,11 @@ def identify(
         except ParameterError:  # a trial outside the physical range: a large, finite penalty
             return np.full(sum((2 if use_displacement else 1) * r.time_s.size for r in runs), 1e3)
 
-    def jacobian(theta: FloatArray) -> FloatArray:
+    def jacobian(theta: FloatArray, columns: list[int]) -> FloatArray:
         step = 1e-3
+        unit = np.eye(theta.size)
         return np.column_stack(
-            [(residuals(theta + step * e) - residuals(theta - step * e)) / (2 * step) for e in np.eye(theta.size)]
+            [(residuals(theta + step * unit[j]) - residuals(theta - step * unit[j])) / (2 * step) for j in columns]
         )
 
     def solve(free: list[int], fixed_theta: FloatArray) -> object:
@@ -265,7 +266,8 @@ def identify(
     while True:
         free = [j for j in all_free if j not in held]
         cost = float(np.sum(residuals(theta) ** 2))
-        found = _weak_directions([jacobian(theta)[:, free]], cost)  # judged where the fit ended
+        jac = jacobian(theta, free)  # judged where the fit ended; also the uncertainty's, at the last
+        found = _weak_directions(jac, cost)
         to_hold = [
             free[j]
             for j in range(len(free))
@@ -289,16 +291,13 @@ def identify(
         theta[[j for j in all_free if j not in held]] = refit.x  # type: ignore[attr-defined]
     theta_final = theta
     undetermined = [names[j] for j in held]
-    free = [j for j in all_free if j not in held]
-    jac = jacobian(theta_final)
-    cost = float(np.sum(residuals(theta_final) ** 2))
     dof = max(1, jac.shape[0] - len(free))
     sigma2 = cost / dof
     relative_std = np.full(len(names), math.inf)
     with np.errstate(divide='ignore'):
-        covariance = np.linalg.pinv(jac[:, free].T @ jac[:, free], rcond=1e-15)
+        covariance = np.linalg.pinv(jac.T @ jac, rcond=1e-15)
     relative_std[free] = np.sqrt(np.maximum(np.diag(covariance), 0.0) * sigma2)
-    collinearity = _collinearity_index(jac[:, free]) if free else math.inf
+    collinearity = _collinearity_index(jac) if free else math.inf
     values = np.exp(theta_final)
     values[held] = [_get(base, names[j]) for j in held]  # exactly the start values, not exp(log(.))
     return IdentificationResult(
@@ -323,25 +322,24 @@ def _collinearity_index(jac: FloatArray) -> float:
     return 1.0 / smallest if smallest > 0.0 else math.inf
 
 
-def _weak_directions(jacobians: list[FloatArray], cost: float) -> list[list[int]]:
+def _weak_directions(jac: FloatArray, cost: float) -> list[list[int]]:
     """Column sets of the directions the data cannot fix: too weak for the noise, or collinear.
 
     Overlapping sets are merged; each set lists its columns largest component first.
     """
     found: list[list[int]] = []
-    for jac in jacobians:
-        dof = max(1, jac.shape[0] - jac.shape[1])
-        noise = math.sqrt(cost / dof)
-        _, singular, vt = np.linalg.svd(jac, full_matrices=False)  # log-parameters: spreads are relative
+    dof = max(1, jac.shape[0] - jac.shape[1])
+    noise = math.sqrt(cost / dof)
+    _, singular, vt = np.linalg.svd(jac, full_matrices=False)  # log-parameters: spreads are relative
+    for value, vector in zip(singular, vt, strict=True):
+        if value <= 0.0 or noise / value > UNDETERMINED_SPREAD:
+            found.append(_involved(vector))
+    norms = np.linalg.norm(jac, axis=0)
+    if np.all(norms > 0.0):
+        _, singular, vt = np.linalg.svd(jac / norms, full_matrices=False)
         for value, vector in zip(singular, vt, strict=True):
-            if value <= 0.0 or noise / value > UNDETERMINED_SPREAD:
+            if value <= 0.0 or 1.0 / value > COLLINEARITY_LIMIT:
                 found.append(_involved(vector))
-        norms = np.linalg.norm(jac, axis=0)
-        if np.all(norms > 0.0):
-            _, singular, vt = np.linalg.svd(jac / norms, full_matrices=False)
-            for value, vector in zip(singular, vt, strict=True):
-                if value <= 0.0 or 1.0 / value > COLLINEARITY_LIMIT:
-                    found.append(_involved(vector))
     merged: list[list[int]] = []  # overlapping sets are one degeneracy seen twice: merge them
     for members in filter(None, found):
         overlapping = [group for group in merged if set(group) & set(members)]
