@@ -18,6 +18,7 @@ if TYPE_CHECKING:  # the engines load numba and scipy: only when a run needs the
     from ..core.engine import SimulationResult
     from ..core.road import ProfileRoad
 from .csvio import read_columns
+from .stack_params import stack_overrides
 
 __all__ = ['RunConfig', 'report_dict', 'run_inprocess']
 
@@ -151,8 +152,6 @@ class RunConfig:
             'real_time': self.real_time,
         }
         period = self.period_s()
-        from .stack_params import stack_overrides
-
         stack = stack_overrides(self.stack) if self.stack is not None else {}
         overrides: dict[str, dict[str, Any]] = {
             'harvester': {'load.resistance_ohm': self.load_kohm * 1e3},

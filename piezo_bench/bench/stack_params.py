@@ -58,16 +58,8 @@ def read_stack_params(path: str | Path) -> TransducerParams:
         what = ', '.join(f'stack.{k}' for k in unknown) or 'stack.hysteresis (not a mapping)'
         msg = f'{path}: unknown stack parameter(s) {what}'
         raise InputFileError(msg)
-    defaults = TransducerParams()
     try:
-        values: dict[str, Any] = {name: float(stack.get(name, getattr(defaults, name))) for name in _SCALARS}
-        if hysteresis.get('enabled', True):
-            thresholds = tuple(float(v) for v in hysteresis.get('thresholds_v', defaults.hysteresis.thresholds_v))
-            slopes = tuple(float(v) for v in hysteresis.get('slopes_f', defaults.hysteresis.slopes_f))
-            values['hysteresis'] = HysteresisParams(thresholds, slopes)
-        else:
-            values['hysteresis'] = HysteresisParams.disabled()
-        return TransducerParams(**values)
+        return stack_from_dict(stack)
     except (TypeError, ValueError) as exc:  # ParameterError is a ValueError and names the field
         prefix = '' if isinstance(exc, ParameterError) else 'a value is not a number: '
         msg = f'{path}: {prefix}{exc}'
@@ -85,10 +77,16 @@ def stack_overrides(params: TransducerParams) -> dict[str, Any]:
     return out
 
 
-def stack_from_dict(values: dict[str, Any]) -> TransducerParams:
-    """`TransducerParams` from its ``dataclasses.asdict`` form (a run's stored configuration)."""
-    hyst = values['hysteresis']
-    return TransducerParams(
-        **{name: float(values[name]) for name in _SCALARS},
-        hysteresis=HysteresisParams(tuple(hyst['thresholds_v']), tuple(hyst['slopes_f'])),
-    )
+def stack_from_dict(stack: dict[str, Any]) -> TransducerParams:
+    """`TransducerParams` from the ``stack`` mapping of a parameters file, or from its
+    ``dataclasses.asdict`` form (a run's stored configuration); a missing key keeps Table 5."""
+    defaults = TransducerParams()
+    hysteresis = stack.get('hysteresis', {})
+    values: dict[str, Any] = {name: float(stack.get(name, getattr(defaults, name))) for name in _SCALARS}
+    if hysteresis.get('enabled', True):
+        thresholds = tuple(float(v) for v in hysteresis.get('thresholds_v', defaults.hysteresis.thresholds_v))
+        slopes = tuple(float(v) for v in hysteresis.get('slopes_f', defaults.hysteresis.slopes_f))
+        values['hysteresis'] = HysteresisParams(thresholds, slopes)
+    else:
+        values['hysteresis'] = HysteresisParams.disabled()
+    return TransducerParams(**values)
