@@ -45,7 +45,7 @@ class EfficiencyMonitorNode(BenchNode):
         self._period: float | None = None
         self._total_frames: int | None = None
         self._report_sent = False
-        self.send_credit(-1)  # the publisher exists before the first frame
+        self.enable_credits()
         self.diag_pub = self.create_publisher(DiagnosticArray, '/efficiency', 10)
         self.report_pub = self.create_publisher(String, '/efficiency/report', latched_qos())
         self.create_subscription(UInt64, '/bench/end', self._on_end, latched_qos())

@@ -235,8 +235,8 @@ class BenchNode(Node):
         self._inputs: list[Any] = []
         self._outputs: list[Any] = []
         self._heartbeat_pub = self.create_publisher(KeyValue, '/bench/heartbeat', event_qos())
-        self._credit_pub: Any = None
-        self._credit_every = 1
+        self._credit_pub: Any = None  # sinks only: see enable_credits
+        self._credit_every = max(1, self.window // 4)
         self._credit_sent = -1
         self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._ready_seen = False
@@ -253,16 +253,18 @@ class BenchNode(Node):
         return pub
 
     # credits (sinks only) ----------------------------------------------------------------
+    def enable_credits(self) -> None:
+        """Make this node a sink: it will report finished frames on ``/bench/credit``."""
+        self._credit_pub = self.create_publisher(KeyValue, '/bench/credit', event_qos())
+
     def send_credit(self, finished: int) -> None:
         """Tell the source that every frame up to ``finished`` is done here.
 
-        Sent every ``credit_every`` frames, not every frame: a credit costs a publish here
-        and a take at the source, and a stride of a quarter of the window costs the source
-        at most that much of its lead. The last frame needs no credit (nothing waits for it).
+        Sent every quarter window, not every frame: a credit costs a publish here and a
+        take at the source, and the stride costs the source at most that much of its lead.
+        The last frame needs no credit (nothing waits for it).
         """
-        if self._credit_pub is None:
-            self._credit_every = max(1, self.window // 4)
-            self._credit_pub = self.create_publisher(KeyValue, '/bench/credit', event_qos())
+        assert self._credit_pub is not None, 'enable_credits() first'
         if finished - self._credit_sent >= self._credit_every:
             self._credit_sent = finished
             self._credit_pub.publish(KeyValue(key=self.get_name(), value=str(finished)))

@@ -85,7 +85,7 @@ class RecorderNode(BenchNode):
         # the last frame is credited only once the final report is in the bag too
         self._wait_for_report = '/efficiency/report' in topics
         self._report_recorded = False
-        self.send_credit(-1)  # the publisher exists before the first frame
+        self.enable_credits()
         for topic in topics:
             msgtype = TOPICS[topic][0]
             if topic in FRAME_TOPICS:
