@@ -70,7 +70,7 @@ def filter_df2t(b: FloatArray, a: FloatArray, x: FloatArray, state: FloatArray) 
 
 
 def _third_order(b: FloatArray, a: FloatArray, x: FloatArray, state: FloatArray) -> tuple[FloatArray, FloatArray]:
-    # the lab's filter (MODEL.md section 4), unrolled: ~1 us per sample
+    # the lab's filter (MODEL.md section 4), unrolled: several times faster than _any_order
     b0, b1, b2, b3 = b.tolist()
     _, a1, a2, a3 = a.tolist()
     z0, z1, z2 = state.tolist()

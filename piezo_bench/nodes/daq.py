@@ -30,7 +30,7 @@ class DaqNode(BenchNode):
         p = self.params
         self.get_logger().info(
             f'{p.adc_bits}-bit ADC over +-{p.adc_range_v} V at {p.sample_rate_hz} Hz, '
-            f'{p.filter_order}th-order {p.filter_cutoff_hz} Hz low-pass'
+            f'order-{p.filter_order} Butterworth low-pass at {p.filter_cutoff_hz} Hz'
         )
 
     def _on_frames(self, sequence: int, frames: dict[str, Frame]) -> None:
