@@ -25,30 +25,22 @@ from piezo_bench.bench.scenario import RunConfig
 from piezo_bench.core import RoadParams, simulate_road, simulate_road_split
 
 
-def _node_run(config: RunConfig, bag: Path | None, domain: int) -> tuple[float, float, float]:
+def _node_run(config: RunConfig, bag: Path | None, domain: int, cpu: dict[str, list[float]]) -> tuple[float, ...]:
+    """One run: (run, start-up, runner total) wall times; each node's CPU per frame into ``cpu``."""
     started = time.monotonic()
     outcome = BenchRunner(
         config.scenario, config.node_overrides(), bag=bag, domain_id=domain, total_frames=config.total_frames()
     ).run()
+    for name, seconds in outcome.node_cpu_s.items():
+        if seconds is not None:
+            cpu.setdefault(name, []).append(1e3 * seconds / config.total_frames())
     return outcome.run_wall_s, outcome.startup_s, time.monotonic() - started
 
 
-def _cpu_per_frame(config: RunConfig, work: Path, repeats: int) -> None:
+def _print_cpu_per_frame(cpu: dict[str, list[float]]) -> None:
     """Each node's CPU per frame while the run goes, with the recorder: less noisy than wall time."""
-    per_frame: dict[str, list[float]] = {}
-    for i in range(repeats):
-        outcome = BenchRunner(
-            config.scenario,
-            config.node_overrides(),
-            bag=work / f'cpu_{i}',
-            domain_id=190 + i,
-            total_frames=config.total_frames(),
-        ).run()
-        for name, cpu in outcome.node_cpu_s.items():
-            if cpu is not None:
-                per_frame.setdefault(name, []).append(1e3 * cpu / config.total_frames())
-    medians = {name: statistics.median(v) for name, v in per_frame.items()}
-    print(f'\nCPU per 100-sample frame while running, with the recorder (ms, median of {repeats}):')
+    medians = {name: statistics.median(v) for name, v in cpu.items()}
+    print('\nCPU per 100-sample frame while running, with the recorder (ms, median of the recorded runs):')
     for name, ms in sorted(medians.items(), key=lambda kv: -kv[1]):
         print(f'  {name:<20} {ms:6.3f}')
     print(f'  {"all nodes":<20} {sum(medians.values()):6.3f}')
@@ -72,12 +64,13 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix='piezo_bench_bench_'))
     rows = []
     cases = (('node bench, 6 nodes', False), ('node bench, 6 nodes + recorder', True))
-    runs: dict[bool, list[tuple[float, float, float]]] = {False: [], True: []}
+    runs: dict[bool, list[tuple[float, ...]]] = {False: [], True: []}
+    cpu: dict[bool, dict[str, list[float]]] = {False: {}, True: {}}
     commands = []
     for i in range(args.repeats):  # interleaved: plain, recorded, the CLI command
         for _, record in cases:
             bag = work / f'bag_{int(record)}_{i}' if record else None
-            runs[record].append(_node_run(config, bag, 150 + 3 * i + int(record)))
+            runs[record].append(_node_run(config, bag, 150 + 3 * i + int(record), cpu[record]))
         commands.append(_cli_run(duration, work / f'cli_{i}', 152 + 3 * i))
     for label, record in cases:
         run_wall, startup, total = (statistics.median(x) for x in zip(*runs[record], strict=True))
@@ -106,8 +99,8 @@ def main() -> None:
     print(f'whole command `piezo-bench run road --bag`: {statistics.median(commands):.2f} s (range {spread})')
     recorded_rtf = sorted(duration / r[0] for r in runs[True])
     print(f'x real time with the recorder, each repeat: {", ".join(f"{x:.0f}" for x in recorded_rtf)}')
-    if Path('/proc/self/stat').exists():
-        _cpu_per_frame(config, work, args.repeats)
+    if cpu[True]:  # where /proc tells
+        _print_cpu_per_frame(cpu[True])
     shutil.rmtree(work, ignore_errors=True)
 
 
