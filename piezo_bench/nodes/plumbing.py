@@ -344,6 +344,7 @@ def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -
         profiler = cProfile.Profile()
         profiler.enable()
     node_name = 'node'
+    executor: Any = None
     try:
         node = factory()
         node_name = node.get_name()
@@ -365,8 +366,12 @@ def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -
                 node.close()
             finally:
                 code = code or node.exit_code
+                if executor is not None:
+                    executor.shutdown()
                 node.destroy_node()
         rclpy.try_shutdown()
+        executor = None
+        rclpy.get_default_context().destroy()  # the DDS participant and its shared memory go now
         if profiler is not None and profile_dir:
             profiler.disable()
             profiler.dump_stats(os.path.join(profile_dir, f'{node_name}.prof'))
