@@ -499,6 +499,8 @@ def test_stack_params_files_round_trip_and_bad_ones_are_named(tmp_path: Path) ->
         'other.yaml': 'harvester:\n  ros__parameters:\n    load:\n      resistance_ohm: 1.0\n',
         'unknown.yaml': FITTED_STACK.replace('mass_kg', 'massa_kg'),
         'negative.yaml': FITTED_STACK.replace('capacitance_f: 3.0e-6', 'capacitance_f: -3.0e-6'),
+        'word.yaml': FITTED_STACK.replace('coupling_n_per_v: 12.0', 'coupling_n_per_v: twelve'),
+        'scalar.yaml': FITTED_STACK.replace('slopes_f: [2.0e-6, 3.0e-6]', 'slopes_f: 5.0e-6'),
     }
     needles = {
         'missing.yaml': 'cannot read the stack parameters',
@@ -506,6 +508,8 @@ def test_stack_params_files_round_trip_and_bad_ones_are_named(tmp_path: Path) ->
         'other.yaml': 'no transducer: ros__parameters: stack: section',
         'unknown.yaml': 'unknown stack parameter(s) stack.massa_kg',
         'negative.yaml': 'capacitance_f',
+        'word.yaml': "stack.coupling_n_per_v must be a number, got 'twelve'",
+        'scalar.yaml': 'stack.hysteresis.slopes_f must be a list of numbers, got 5e-06',
     }
     for name, text in cases.items():
         path = tmp_path / name

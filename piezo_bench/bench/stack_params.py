@@ -61,7 +61,7 @@ def read_stack_params(path: str | Path) -> TransducerParams:
     try:
         return stack_from_dict(stack)
     except (TypeError, ValueError) as exc:  # ParameterError is a ValueError and names the field
-        prefix = '' if isinstance(exc, ParameterError) else 'a value is not a number: '
+        prefix = '' if isinstance(exc, ParameterError) else 'a malformed value: '
         msg = f'{path}: {prefix}{exc}'
         raise InputFileError(msg) from None
 
@@ -77,16 +77,35 @@ def stack_overrides(params: TransducerParams) -> dict[str, Any]:
     return out
 
 
+def _number(value: Any, name: str) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        msg = f'{name} must be a number, got {value!r}'
+        raise ParameterError(msg) from None
+
+
+def _numbers(values: Any, name: str) -> tuple[float, ...]:
+    if not isinstance(values, (list, tuple)):
+        msg = f'{name} must be a list of numbers, got {values!r}'
+        raise ParameterError(msg)
+    return tuple(_number(v, name) for v in values)
+
+
 def stack_from_dict(stack: dict[str, Any]) -> TransducerParams:
     """`TransducerParams` from the ``stack`` mapping of a parameters file, or from its
     ``dataclasses.asdict`` form (a run's stored configuration); a missing key keeps Table 5."""
     defaults = TransducerParams()
     hysteresis = stack.get('hysteresis', {})
-    values: dict[str, Any] = {name: float(stack.get(name, getattr(defaults, name))) for name in _SCALARS}
+    values: dict[str, Any] = {
+        name: _number(stack.get(name, getattr(defaults, name)), f'stack.{name}') for name in _SCALARS
+    }
     if hysteresis.get('enabled', True):
-        thresholds = tuple(float(v) for v in hysteresis.get('thresholds_v', defaults.hysteresis.thresholds_v))
-        slopes = tuple(float(v) for v in hysteresis.get('slopes_f', defaults.hysteresis.slopes_f))
-        values['hysteresis'] = HysteresisParams(thresholds, slopes)
+        thresholds = hysteresis.get('thresholds_v', defaults.hysteresis.thresholds_v)
+        slopes = hysteresis.get('slopes_f', defaults.hysteresis.slopes_f)
+        values['hysteresis'] = HysteresisParams(
+            _numbers(thresholds, 'stack.hysteresis.thresholds_v'), _numbers(slopes, 'stack.hysteresis.slopes_f')
+        )
     else:
         values['hysteresis'] = HysteresisParams.disabled()
     return TransducerParams(**values)
