@@ -98,6 +98,31 @@ def test_the_main_job_runs_the_nodes_prints_the_report_and_leaves_a_bag(
     assert config['seed'] == 1
 
 
+def test_a_recorder_hung_in_its_dds_teardown_is_ended_and_its_bag_stands(
+    ros_env: dict[str, str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the teardown hang is injected: the real one (a middleware lock inversion) is rare
+    monkeypatch.setenv('PIEZO_BENCH_HANG_TEARDOWN', 'recorder')
+    bag = tmp_path / 'hung'
+    config = RunConfig(scenario='road', duration_s=2.0)
+    outcome = BenchRunner(
+        'road',
+        config.node_overrides(),
+        bag=bag,
+        domain_id=int(os.environ['ROS_DOMAIN_ID']),
+        log_dir=tmp_path / 'logs',
+        total_frames=config.total_frames(),
+    ).run()
+    assert outcome.exit_codes['recorder'] == -signal.SIGALRM
+    assert {c for n, c in outcome.exit_codes.items() if n != 'recorder'} == {0}
+    assert len(outcome.warnings) == 1
+    assert outcome.warnings[0].startswith('node recorder hung in its DDS teardown after finishing')
+    assert 'most recent call first' in (tmp_path / 'logs' / 'recorder.log').read_text()  # the stacks
+    with Reader(bag) as reader:  # the bag was closed before the watchdog was armed
+        forces = [c for c in reader.connections if c.topic == '/stack/force']
+        assert sum(1 for _ in reader.messages(connections=forces)) == config.total_frames()
+
+
 def test_a_recorder_killed_outright_leaves_a_readable_bag(ros_env: dict[str, str], tmp_path: Path) -> None:
     bag = tmp_path / 'crash'
     config = RunConfig(scenario='road', duration_s=3600.0)

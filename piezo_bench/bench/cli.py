@@ -166,6 +166,7 @@ def _command_replay(args: argparse.Namespace) -> int:
         source='player',
     )
     outcome = runner.run()
+    _print_warnings(outcome.warnings)
     report = report_dict(config, 'nodes (replay)', outcome.report, outcome.run_wall_s)
     print(f'replay of {args.bag} ({topic})')
     print(format_report(report))
@@ -262,6 +263,11 @@ def _refuse_existing_bag(bag: Path | None) -> None:
         raise InputFileError(msg)
 
 
+def _print_warnings(warnings: list[str]) -> None:
+    for text in warnings:
+        print(f'piezo-bench: warning: {text}', file=sys.stderr, flush=True)
+
+
 def _run_nodes(config: RunConfig, args: argparse.Namespace) -> dict[str, object]:
     runner = BenchRunner(
         config.scenario,
@@ -276,6 +282,7 @@ def _run_nodes(config: RunConfig, args: argparse.Namespace) -> dict[str, object]
         total_frames=config.total_frames(),
     )
     outcome = runner.run()
+    _print_warnings(outcome.warnings)
     report = report_dict(config, 'nodes', outcome.report, outcome.run_wall_s)
     report['startup_s'] = outcome.startup_s
     report['command_wall_time_s'] = outcome.total_wall_s

@@ -170,6 +170,7 @@ class RunOutcome:
     exit_codes: dict[str, int | None]
     log_dir: Path
     node_cpu_s: dict[str, float | None] = field(default_factory=dict)  # CPU from the go signal to the report
+    warnings: list[str] = field(default_factory=list)  # problems that did not spoil the run
 
 
 class BenchRunner:
@@ -315,7 +316,15 @@ class BenchRunner:
             raise
         codes = self.stop_all()
         monitor.close()
-        bad = {name: code for name, code in codes.items() if code not in (0, None)}
+        # a node ended by its teardown watchdog had finished its work and closed what it
+        # writes before the watchdog was armed: the run stands, the user is told
+        hung = [name for name, code in codes.items() if code == -signal.SIGALRM]
+        warnings = [
+            f'node {name} hung in its DDS teardown after finishing; its watchdog ended it '
+            f'(stacks in {self._node(name).log_path})'
+            for name in hung
+        ]
+        bad = {name: code for name, code in codes.items() if code not in (0, None) and name not in hung}
         if bad:
             name, code = next(iter(bad.items()))
             msg = f'node {name} exited with status {code} at shutdown:\n{self._node(name).log_tail()}'
@@ -328,6 +337,7 @@ class BenchRunner:
             exit_codes=codes,
             log_dir=self.log_dir,
             node_cpu_s=node_cpu,
+            warnings=warnings,
         )
 
     def _node(self, name: str) -> NodeProcess:

@@ -7,6 +7,7 @@ the source was allowed to send.
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -366,12 +367,14 @@ def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -
                 node.close()
             finally:
                 code = code or node.exit_code
+                _arm_teardown_watchdog(node_name)
                 if executor is not None:
                     executor.shutdown()
                 node.destroy_node()
         rclpy.try_shutdown()
         executor = None
         rclpy.get_default_context().destroy()  # the DDS participant and its shared memory go now
+        _disarm_teardown_watchdog()
         if profiler is not None and profile_dir:
             profiler.disable()
             profiler.dump_stats(os.path.join(profile_dir, f'{node_name}.prof'))
@@ -382,6 +385,31 @@ def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -
         sys.stderr.flush()
         os._exit(code)
     return code
+
+
+#: Longest the DDS teardown may take before the watchdog ends the process (SIGALRM, exit -14).
+TEARDOWN_TIMEOUT_S = 4
+
+
+def _arm_teardown_watchdog(node_name: str) -> None:
+    """Bound the DDS teardown, which runs after everything of value is closed (the bag too).
+
+    Destroying subscriptions while messages still arrive can deadlock inside rclpy / rmw_fastrtps
+    (a lock-order inversion between a middleware thread and the main thread; seen once in some
+    hundred runs here, see rclpy#1722 and rmw_fastrtps#646). Both watchdogs need no Python
+    thread and no GIL: faulthandler's C thread writes every thread's stack to the log first,
+    then the kernel's default SIGALRM action ends the process, which the runner recognises.
+    """
+    faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S - 0.5, exit=False, file=sys.stderr)
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    signal.alarm(TEARDOWN_TIMEOUT_S)
+    if os.environ.get('PIEZO_BENCH_HANG_TEARDOWN') == node_name:  # fault injection for the tests
+        time.sleep(10 * TEARDOWN_TIMEOUT_S)
+
+
+def _disarm_teardown_watchdog() -> None:
+    signal.alarm(0)
+    faulthandler.cancel_dump_traceback_later()
 
 
 def _executor() -> Any:
