@@ -7,17 +7,25 @@ the cases interleaved so that the machine's noise falls on all alike: the run it
 (from the go signal to the final report, the real-time factor "once started"), the
 start-up (processes, imports, discovery), the runner's whole run, and the whole
 ``piezo-bench run road --bag`` command as a user types it (interpreter start to exit).
+
+A third case runs the plain bench beside an idle reader: one more process that subscribes
+to the eight frame topics with the recorder's QoS and never takes a message. What it adds
+is what any recorder costs the publishers before it does any work of its own.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from piezo_bench.bench.runner import BenchRunner
@@ -46,6 +54,40 @@ def _print_cpu_per_frame(cpu: dict[str, list[float]]) -> None:
     print(f'  {"all nodes":<20} {sum(medians.values()):6.3f}')
 
 
+def _idle_reader_process(domain: int) -> None:
+    """The idle reader itself (run as ``--idle-reader DOMAIN``): subscribe, never take."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from std_msgs.msg import Float64MultiArray
+
+    from piezo_bench.nodes.plumbing import FRAME_TOPICS, frame_qos
+
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    stop: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, _: stop.append(signum))
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('idle_reader')
+    for topic in FRAME_TOPICS:  # no executor: the middleware receives, nothing takes
+        node.create_subscription(Float64MultiArray, topic, lambda _: None, frame_qos(8), raw=True)
+    while not stop:
+        time.sleep(0.05)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    rclpy.get_default_context().destroy()  # its shared memory goes with it
+
+
+@contextlib.contextmanager
+def _idle_reader(domain: int) -> Iterator[None]:
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    reader = subprocess.Popen([sys.executable, __file__, '--idle-reader', str(domain)], env=env)
+    time.sleep(1.0)  # imported and announced before the bench's nodes start
+    try:
+        yield
+    finally:
+        reader.send_signal(signal.SIGINT)
+        reader.wait(timeout=30)
+
+
 def _cli_run(duration: float, bag: Path, domain: int) -> float:
     command = [sys.executable, '-m', 'piezo_bench.bench.cli', 'run', 'road', '--duration-s', f'{duration:g}']
     command += ['--seed', '1', '--bag', str(bag), '--domain-id', str(domain)]
@@ -58,22 +100,32 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--repeats', type=int, default=5)
     parser.add_argument('--duration-s', type=float, default=60.0)
+    parser.add_argument('--idle-reader', type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.idle_reader is not None:
+        _idle_reader_process(args.idle_reader)
+        return
     duration = args.duration_s
     config = RunConfig(scenario='road', road_class='C', seed=1, duration_s=duration)
     work = Path(tempfile.mkdtemp(prefix='piezo_bench_bench_'))
     rows = []
-    cases = (('node bench, 6 nodes', False), ('node bench, 6 nodes + recorder', True))
-    runs: dict[bool, list[tuple[float, ...]]] = {False: [], True: []}
-    cpu: dict[bool, dict[str, list[float]]] = {False: {}, True: {}}
+    cases = (
+        ('plain', 'node bench, 6 nodes'),
+        ('idle', 'node bench, 6 nodes + an idle reader'),
+        ('recorded', 'node bench, 6 nodes + recorder'),
+    )
+    runs: dict[str, list[tuple[float, ...]]] = {key: [] for key, _ in cases}
+    cpu: dict[str, dict[str, list[float]]] = {key: {} for key, _ in cases}
     commands = []
-    for i in range(args.repeats):  # interleaved: plain, recorded, the CLI command
-        for _, record in cases:
-            bag = work / f'bag_{int(record)}_{i}' if record else None
-            runs[record].append(_node_run(config, bag, 150 + 3 * i + int(record), cpu[record]))
-        commands.append(_cli_run(duration, work / f'cli_{i}', 152 + 3 * i))
-    for label, record in cases:
-        run_wall, startup, total = (statistics.median(x) for x in zip(*runs[record], strict=True))
+    for i in range(args.repeats):  # interleaved: plain, idle reader, recorded, the CLI command
+        for j, (key, _) in enumerate(cases):
+            domain = 150 + 4 * i + j
+            bag = work / f'bag_{i}' if key == 'recorded' else None
+            with _idle_reader(domain) if key == 'idle' else contextlib.nullcontext():
+                runs[key].append(_node_run(config, bag, domain, cpu[key]))
+        commands.append(_cli_run(duration, work / f'cli_{i}', 150 + 4 * i + 3))
+    for key, label in cases:
+        run_wall, startup, total = (statistics.median(x) for x in zip(*runs[key], strict=True))
         rows.append((label, run_wall, startup, total))
     for label, fn in (
         ('in-process engine, tight', lambda: simulate_road(RoadParams(seed=1), duration)),
@@ -90,17 +142,21 @@ def main() -> None:
     print(f'{"case":<42} {"run (s)":>8} {"x real time":>12} {"start-up (s)":>13} {"runner (s)":>11}')
     for label, run_wall, startup, total in rows:
         print(f'{label:<42} {run_wall:>8.2f} {duration / run_wall:>12.0f} {startup:>13.2f} {total:>11.2f}')
-    for label, record in cases:
-        each = ', '.join(f'{t:.2f}' for _, _, t in runs[record])
+    for key, label in cases:
+        each = ', '.join(f'{t:.2f}' for _, _, t in runs[key])
         print(f'runner total, each repeat, {label}: {each}')
-    plain, recorded = rows[0][1], rows[1][1]
+    plain, idle, recorded = rows[0][1], rows[1][1], rows[2][1]
     print(f'\nrecording adds {100 * (recorded / plain - 1):.0f} % to the run')
+    print(f'an idle reader (subscribes to the frame topics, takes nothing) adds {100 * (idle / plain - 1):.0f} %')
     spread = f'{min(commands):.2f}-{max(commands):.2f}'
     print(f'whole command `piezo-bench run road --bag`: {statistics.median(commands):.2f} s (range {spread})')
-    recorded_rtf = sorted(duration / r[0] for r in runs[True])
+    recorded_rtf = sorted(duration / r[0] for r in runs['recorded'])
     print(f'x real time with the recorder, each repeat: {", ".join(f"{x:.0f}" for x in recorded_rtf)}')
-    if cpu[True]:  # where /proc tells
-        _print_cpu_per_frame(cpu[True])
+    if all(cpu.values()):  # where /proc tells
+        print('\nCPU per 100-sample frame of the bench nodes (ms, median of the runs):')
+        for key, label in cases:
+            print(f'  {label:<40} {sum(statistics.median(v) for v in cpu[key].values()):6.3f}')
+        _print_cpu_per_frame(cpu['recorded'])
     shutil.rmtree(work, ignore_errors=True)
 
 
