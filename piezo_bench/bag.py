@@ -10,6 +10,7 @@ SIGTERM, or an exception in the recorder) closes the open split too.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from collections.abc import Iterator
@@ -60,17 +61,18 @@ class _Topic:
     qos_metadata: list[dict[str, Any]]  # the v9 metadata form, dumped once
 
 
-_YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)  # libyaml when available
 _YAML_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
 
 
-class _LibyamlSafeDump:
+class _JsonSafeDump:
     """Stands in for ruamel's ``YAML(typ='safe')`` where rosbags' Writer only dumps with it.
 
     rosbags dumps each connection's QoS and each split's metadata with pure-Python ruamel,
-    ~0.15 s of CPU per split of a bench bag; libyaml writes the same data in a few ms.
-    Readers compare QoS as parsed values, so only speed changes (a test reads the bag
-    back with plain rosbags).
+    ~0.15 s of CPU per split of a bench bag, while the recorder must keep up with the
+    frames. JSON is YAML (a subset every reader here parses into the same values: rosbags,
+    rosbag2's yaml-cpp, PyYAML), and json's C encoder writes it in microseconds. Readers
+    compare QoS as parsed values, so only speed changes (a test reads the bag back with
+    plain rosbags).
     """
 
     def __init__(self, typ: str = 'safe') -> None:
@@ -78,15 +80,15 @@ class _LibyamlSafeDump:
         self.default_flow_style = False
 
     def dump(self, data: Any, stream: Any) -> None:
-        yaml.dump(data, stream, Dumper=_YAML_DUMPER, default_flow_style=False, sort_keys=False)
+        stream.write(json.dumps(data))
 
 
 @contextmanager
-def _libyaml_in_rosbags_writer() -> Iterator[None]:
+def _json_in_rosbags_writer() -> Iterator[None]:
     import rosbags.rosbag2.writer as writer_module
 
     original = writer_module.YAML
-    writer_module.YAML = _LibyamlSafeDump  # type: ignore[misc,assignment]
+    writer_module.YAML = _JsonSafeDump  # type: ignore[misc,assignment]
     try:
         yield
     finally:
@@ -143,7 +145,7 @@ class SplitBagWriter:
             spec = self._topics[topic]
             # the QoS must be the split's own too: rosbags matches a storage file's channels
             # against metadata.yaml, QoS included
-            with _libyaml_in_rosbags_writer():
+            with _json_in_rosbags_writer():
                 connection = self._writer.add_connection(
                     spec.name, spec.msgtype, typestore=jazzy_typestore(), offered_qos_profiles=spec.qos
                 )
@@ -163,8 +165,7 @@ class SplitBagWriter:
             return
         if self._writer is not None:
             self._close_split()
-        if not self._closed_splits:
-            self._write_metadata()  # an empty but valid bag
+        self._write_metadata(final=True)  # block YAML, for people (an empty bag is valid too)
         self._closed = True
 
     # ---------------------------------------------------------------------------------------
@@ -184,11 +185,12 @@ class SplitBagWriter:
 
     def _close_split(self) -> None:
         assert self._writer is not None
-        with _libyaml_in_rosbags_writer():
+        with _json_in_rosbags_writer():
             self._writer.close()
         self._writer = None
         folder = self._split_dir()
-        info = yaml.load((folder / 'metadata.yaml').read_text(), Loader=_YAML_LOADER)['rosbag2_bagfile_information']
+        # written by _JsonSafeDump: JSON
+        info = json.loads((folder / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
         (file_name,) = info['relative_file_paths']
         target = f'{self.path.name}_{self._split_index}{Path(file_name).suffix}'
         os.replace(folder / file_name, self.path / target)
@@ -200,7 +202,12 @@ class SplitBagWriter:
         self._split_index += 1
         self._write_metadata()
 
-    def _write_metadata(self) -> None:
+    def _write_metadata(self, final: bool = False) -> None:
+        """Rewrite ``metadata.yaml`` atomically to list every closed split.
+
+        While recording it is written as JSON (which is YAML, in microseconds: the recorder
+        must keep up with the frames); the final one, once the bag is closed, in block style.
+        """
         splits = self._closed_splits
         topics: dict[str, dict[str, Any]] = {}
         for info in splits:
@@ -249,7 +256,8 @@ class SplitBagWriter:
             }
         }
         tmp = self.path / '.metadata.yaml.tmp'
-        tmp.write_text(yaml.dump(metadata, Dumper=_YAML_DUMPER, sort_keys=False))
+        text = yaml.dump(metadata, Dumper=_YAML_DUMPER, sort_keys=False) if final else json.dumps(metadata)
+        tmp.write_text(text)
         os.replace(tmp, self.path / 'metadata.yaml')
 
 

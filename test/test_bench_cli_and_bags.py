@@ -89,7 +89,9 @@ def test_the_main_job_runs_the_nodes_prints_the_report_and_leaves_a_bag(
         for connection, _, raw in reader.messages():
             typestore.deserialize_cdr(raw, connection.msgtype)
             counts[connection.topic] = counts.get(connection.topic, 0) + 1
-    metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    text = (bag / 'metadata.yaml').read_text()
+    assert text.startswith('rosbag2_bagfile_information:\n')  # the closed bag's is block YAML, for people
+    metadata = yaml.safe_load(text)['rosbag2_bagfile_information']
     config = json.loads(metadata['custom_data']['piezo_bench.config'])
     assert counts['/road/height'] == counts['/stack/force'] == counts['/daq/measured'] == 51
     assert counts['/efficiency/report'] == 1
@@ -161,6 +163,9 @@ def test_a_recorder_killed_outright_leaves_a_readable_bag(ros_env: dict[str, str
             sequences.append(int(msg.data[0]))
     assert len(sequences) >= 10  # at least one closed split survived
     assert sorted(sequences) == list(range(len(sequences)))  # and nothing in it is torn
+    # what the recorder wrote while running is JSON, which is YAML with the same values
+    text = (bag / 'metadata.yaml').read_text()
+    assert yaml.safe_load(text) == json.loads(text)
 
 
 def test_ci_runs_exactly_the_readme_test_command() -> None:
