@@ -39,6 +39,8 @@ def _node_run(config: RunConfig, bag: Path | None, domain: int, cpu: dict[str, l
     outcome = BenchRunner(
         config.scenario, config.node_overrides(), bag=bag, domain_id=domain, total_frames=config.total_frames()
     ).run()
+    for warning in outcome.warnings:  # a node's teardown watchdog adds its 2 s to this run
+        print(f'warning: {warning}', file=sys.stderr)
     for name, seconds in outcome.node_cpu_s.items():
         if seconds is not None:
             cpu.setdefault(name, []).append(1e3 * seconds / config.total_frames())

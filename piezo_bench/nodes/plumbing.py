@@ -387,20 +387,22 @@ def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -
     return code
 
 
-#: Longest the DDS teardown may take before the watchdog ends the process (SIGALRM, exit -14).
-TEARDOWN_TIMEOUT_S = 4
+#: Longest the DDS teardown may take before the watchdog ends the process (SIGALRM, exit -14);
+#: a normal one takes 0.1-0.2 s, all nodes at once on two cores.
+TEARDOWN_TIMEOUT_S = 2
 
 
 def _arm_teardown_watchdog(node_name: str) -> None:
     """Bound the DDS teardown, which runs after everything of value is closed (the bag too).
 
-    Destroying subscriptions while messages still arrive can deadlock inside rclpy / rmw_fastrtps
-    (a lock-order inversion between a middleware thread and the main thread; seen once in some
-    hundred runs here, see rclpy#1722 and rmw_fastrtps#646). Both watchdogs need no Python
+    Destroying the node while its peers leave too can deadlock inside rclpy / rmw_fastrtps:
+    seen here in about one recorded run in 20-60, stuck in ``Node.destroy_node`` (the rcl
+    node's finalisation) or in the destruction of a subscription (compare rclpy#1722 and
+    rmw_fastrtps#646). Both watchdogs need no Python
     thread and no GIL: faulthandler's C thread writes every thread's stack to the log first,
     then the kernel's default SIGALRM action ends the process, which the runner recognises.
     """
-    faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S - 0.5, exit=False, file=sys.stderr)
+    faulthandler.dump_traceback_later(0.75 * TEARDOWN_TIMEOUT_S, exit=False, file=sys.stderr)
     signal.signal(signal.SIGALRM, signal.SIG_DFL)
     signal.alarm(TEARDOWN_TIMEOUT_S)
     if os.environ.get('PIEZO_BENCH_HANG_TEARDOWN') == node_name:  # fault injection for the tests
