@@ -116,13 +116,24 @@ def _pad(offset: int, alignment: int) -> int:
     return (-offset) % alignment
 
 
-def encode_cdr(frame: Frame) -> bytes:
-    """The serialized ``std_msgs/msg/Float64MultiArray`` of ``frame`` (as rclpy would make it)."""
-    n_channels, n_samples = frame.values.shape
+#: Serialized layouts seen so far (a process meets a handful: one per topic). A node handles
+#: every frame of a topic with the same layout, so it is built and checked once, not per frame.
+_ENCODED_LAYOUTS: dict[tuple[tuple[str, ...], int], bytes] = {}
+_DECODED_LAYOUTS: dict[bytes, tuple[tuple[str, ...], int, int]] = {}
+_LAYOUT_CACHE_SIZE = 64
+
+
+def _encoded_layout(channels: tuple[str, ...], n_samples: int) -> bytes:
+    """Everything of a serialized frame before its values: CDR header, layout, padding."""
+    key = (channels, n_samples)
+    prefix = _ENCODED_LAYOUTS.get(key)
+    if prefix is not None:
+        return prefix
+    n_channels = len(channels)
     parts = [struct.pack('<I', 2)]
     offset = 4  # alignment counts from the end of the encapsulation header
     for label, size, stride in (
-        (','.join(frame.channels), n_channels, n_channels * n_samples),
+        (','.join(channels), n_channels, n_channels * n_samples),
         ('sample', n_samples, n_samples),
     ):
         text = label.encode() + b'\x00'
@@ -131,17 +142,26 @@ def encode_cdr(frame: Frame) -> bytes:
         chunk += struct.pack('<II', size, stride)
         parts.append(chunk)
         offset += len(chunk)
-    count = HEADER_LENGTH + n_channels * n_samples
-    tail = struct.pack('<II', HEADER_LENGTH, count)
+    tail = struct.pack('<II', HEADER_LENGTH, HEADER_LENGTH + n_channels * n_samples)
     offset += len(tail)
     parts.append(tail + b'\x00' * _pad(offset, 8))
-    block = np.empty(count)
-    block[0] = frame.sequence
-    block[1] = frame.t0_s
-    block[2] = frame.period_s
-    block[HEADER_LENGTH:] = frame.values.ravel()
-    parts.append(block.astype('<f8').tobytes())
-    return _CDR_HEADER + b''.join(parts)
+    prefix = _CDR_HEADER + b''.join(parts)
+    if len(_ENCODED_LAYOUTS) < _LAYOUT_CACHE_SIZE:
+        _ENCODED_LAYOUTS[key] = prefix
+    return prefix
+
+
+def encode_cdr(frame: Frame) -> bytes:
+    """The serialized ``std_msgs/msg/Float64MultiArray`` of ``frame`` (as rclpy would make it)."""
+    n_channels, n_samples = frame.values.shape
+    if len(frame.channels) != n_channels:
+        msg = f'frame names {len(frame.channels)} channels but holds {n_channels}'
+        raise FrameError(msg)
+    return (
+        _encoded_layout(frame.channels, n_samples)
+        + struct.pack('<3d', frame.sequence, frame.t0_s, frame.period_s)
+        + np.ascontiguousarray(frame.values, dtype='<f8').tobytes()
+    )
 
 
 def _cdr_layout(raw: bytes | memoryview) -> tuple[memoryview, tuple[str, ...], int, int]:
@@ -151,6 +171,14 @@ def _cdr_layout(raw: bytes | memoryview) -> tuple[memoryview, tuple[str, ...], i
         msg = 'not a little-endian CDR message'
         raise FrameError(msg)
     body = data[4:]
+    known = _known_layout(body)
+    if known is not None:
+        channels, n_samples, offset = known
+        needed = offset + 8 * (HEADER_LENGTH + len(channels) * n_samples)
+        if len(body) < needed:
+            msg = f'frame is cut short: {len(body)} bytes, its layout needs {needed}'
+            raise FrameError(msg)
+        return body, channels, n_samples, offset
     try:
         (n_dims,) = struct.unpack_from('<I', body, 0)
         offset = 4
@@ -181,7 +209,27 @@ def _cdr_layout(raw: bytes | memoryview) -> tuple[memoryview, tuple[str, ...], i
     if len(channels) != n_channels:
         msg = f'frame names {len(channels)} channels, layout says {n_channels}'
         raise FrameError(msg)
+    if len(_DECODED_LAYOUTS) < _LAYOUT_CACHE_SIZE:
+        _DECODED_LAYOUTS[bytes(body[:offset])] = (channels, n_samples, offset)
     return body, channels, n_samples, offset
+
+
+def _known_layout(body: memoryview) -> tuple[tuple[str, ...], int, int] | None:
+    """The layout of ``body`` if it is one already checked: found by its exact bytes."""
+    if len(body) < 8:
+        return None
+    # the layout's length follows from the first label's: dims count, label, size, stride,
+    # the second label 'sample' (11 bytes with its length and padding: 4 + 7 + 1), its size
+    # and stride, data_offset and count, then padding to 8
+    (n_dims, label_length) = struct.unpack_from('<II', body, 0)
+    if n_dims != 2:
+        return None
+    offset = 8 + label_length
+    offset += _pad(offset, 4) + 8  # first dim's size and stride
+    offset += 4 + 7 + _pad(offset + 11, 4) + 8  # 'sample' and its size and stride
+    offset += 8  # data_offset, count
+    offset += _pad(offset, 8)
+    return _DECODED_LAYOUTS.get(bytes(body[:offset]))
 
 
 def frame_header(raw: bytes | memoryview) -> tuple[int, float, float]:

@@ -54,3 +54,20 @@ def test_the_header_of_a_serialized_frame_reads_without_its_samples() -> None:
     msg = std_msgs.Float64MultiArray(data=[1.0, 2.0])
     with pytest.raises(FrameError, match='not a piezo_bench frame'):
         frame_header(rclpy_serialization.serialize_message(msg))
+
+
+def test_a_layout_seen_before_is_still_checked_and_never_mistaken_for_another() -> None:
+    # decoding caches each layout by its exact bytes: same-length labels stay apart, and a
+    # frame cut short is refused even when its layout is known
+    first = Frame.of(1, 0.1, 1e-3, ab=np.arange(5.0))
+    second = Frame.of(2, 0.2, 1e-3, cd=np.arange(5.0) * 2.0)
+    for _ in range(2):  # the second time from the cache
+        assert decode_cdr(encode_cdr(first)).channels == ('ab',)
+        back = decode_cdr(encode_cdr(second))
+        assert back.channels == ('cd',)
+        np.testing.assert_array_equal(back.values, second.values)
+        with pytest.raises(FrameError, match=r'cut short|holds'):
+            decode_cdr(encode_cdr(first)[:-8])
+    assert frame_header(encode_cdr(second)) == (2, 0.2, 1e-3)
+    with pytest.raises(FrameError, match='names 2 channels but holds 1'):
+        encode_cdr(Frame(3, 0.3, 1e-3, ('a', 'b'), np.zeros((1, 4))))  # two names, one channel
