@@ -120,6 +120,8 @@ def _pad(offset: int, alignment: int) -> int:
 #: every frame of a topic with the same layout, so it is built and checked once, not per frame.
 _ENCODED_LAYOUTS: dict[tuple[tuple[str, ...], int], bytes] = {}
 _DECODED_LAYOUTS: dict[bytes, tuple[tuple[str, ...], int, int]] = {}
+#: Layout length by channel-label length, as the parser found it (the other label is 'sample').
+_LAYOUT_LENGTHS: dict[int, int] = {}
 _LAYOUT_CACHE_SIZE = 64
 
 
@@ -211,6 +213,7 @@ def _cdr_layout(raw: bytes | memoryview) -> tuple[memoryview, tuple[str, ...], i
         raise FrameError(msg)
     if len(_DECODED_LAYOUTS) < _LAYOUT_CACHE_SIZE:
         _DECODED_LAYOUTS[bytes(body[:offset])] = (channels, n_samples, offset)
+        _LAYOUT_LENGTHS[struct.unpack_from('<I', body, 4)[0]] = offset
     return body, channels, n_samples, offset
 
 
@@ -218,18 +221,8 @@ def _known_layout(body: memoryview) -> tuple[tuple[str, ...], int, int] | None:
     """The layout of ``body`` if it is one already checked: found by its exact bytes."""
     if len(body) < 8:
         return None
-    # the layout's length follows from the first label's: dims count, label, size, stride,
-    # the second label 'sample' (11 bytes with its length and padding: 4 + 7 + 1), its size
-    # and stride, data_offset and count, then padding to 8
-    (n_dims, label_length) = struct.unpack_from('<II', body, 0)
-    if n_dims != 2:
-        return None
-    offset = 8 + label_length
-    offset += _pad(offset, 4) + 8  # first dim's size and stride
-    offset += 4 + 7 + _pad(offset + 11, 4) + 8  # 'sample' and its size and stride
-    offset += 8  # data_offset, count
-    offset += _pad(offset, 8)
-    return _DECODED_LAYOUTS.get(bytes(body[:offset]))
+    length = _LAYOUT_LENGTHS.get(struct.unpack_from('<I', body, 4)[0])  # by the first label's length
+    return None if length is None else _DECODED_LAYOUTS.get(bytes(body[:length]))
 
 
 def frame_header(raw: bytes | memoryview) -> tuple[int, float, float]:
