@@ -164,8 +164,9 @@ class SplitBagWriter:
         if self._closed:
             return
         if self._writer is not None:
-            self._close_split()
-        self._write_metadata(final=True)  # block YAML, for people (an empty bag is valid too)
+            self._close_split(final=True)
+        else:
+            self._write_metadata(final=True)  # an empty bag is valid too
         self._closed = True
 
     # ---------------------------------------------------------------------------------------
@@ -183,7 +184,7 @@ class SplitBagWriter:
         self._connections = {}
         self._messages_in_split = 0
 
-    def _close_split(self) -> None:
+    def _close_split(self, final: bool = False) -> None:
         assert self._writer is not None
         with _json_in_rosbags_writer():
             self._writer.close()
@@ -200,13 +201,13 @@ class SplitBagWriter:
             entry['path'] = target
         self._closed_splits.append(info)
         self._split_index += 1
-        self._write_metadata()
+        self._write_metadata(final)
 
     def _write_metadata(self, final: bool = False) -> None:
         """Rewrite ``metadata.yaml`` atomically to list every closed split.
 
         While recording it is written as JSON (which is YAML, in microseconds: the recorder
-        must keep up with the frames); the final one, once the bag is closed, in block style.
+        must keep up with the frames); the ``final`` one, as the bag closes, in block style.
         """
         splits = self._closed_splits
         topics: dict[str, dict[str, Any]] = {}
