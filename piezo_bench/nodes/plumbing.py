@@ -396,11 +396,11 @@ def _arm_teardown_watchdog(node_name: str) -> None:
     """Bound the DDS teardown, which runs after everything of value is closed (the bag too).
 
     Destroying the node while its peers leave too can deadlock inside rclpy / rmw_fastrtps:
-    seen here in about one recorded run in 20-60, stuck in ``Node.destroy_node`` (the rcl
-    node's finalisation) or in the destruction of a subscription (compare rclpy#1722 and
-    rmw_fastrtps#646). Both watchdogs need no Python
-    thread and no GIL: faulthandler's C thread writes every thread's stack to the log first,
-    then the kernel's default SIGALRM action ends the process, which the runner recognises.
+    seen here three times in some 400 runs, stuck in ``Node.destroy_node`` (the rcl node's
+    finalisation) or in the destruction of a subscription (compare rclpy#1722 and
+    rmw_fastrtps#646). Both watchdogs need no Python thread and no GIL: faulthandler's C
+    thread writes every thread's stack to the log first, then the kernel's default SIGALRM
+    action ends the process, which the runner recognises.
     """
     faulthandler.dump_traceback_later(0.75 * TEARDOWN_TIMEOUT_S, exit=False, file=sys.stderr)
     signal.signal(signal.SIGALRM, signal.SIG_DFL)
