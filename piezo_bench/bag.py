@@ -314,6 +314,8 @@ def read_frame_topics(path: str | Path, topics: set[str] | None = None) -> dict[
             for c in reader.connections
             if c.msgtype == 'std_msgs/msg/Float64MultiArray' and (topics is None or c.topic in topics)
         ]
+        if not wanted:
+            return {}  # rosbags reads every connection when given none
         for connection, _, raw in reader.messages(connections=wanted):
             try:
                 frame = decode_cdr(raw)

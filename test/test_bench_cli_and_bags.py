@@ -323,6 +323,10 @@ def test_a_lab_measurement_imports_into_a_bag_that_report_and_export_read(tmp_pa
     np.testing.assert_allclose(back['measured_voltage'], lab['voltage'], rtol=1e-15)
     # the velocity is derived as the lab did: the same chain applied to the ideal stroke
     np.testing.assert_allclose(back['measured_velocity'][1500:], lab['velocity'][1500:], rtol=0.05, atol=2e-6)
+    # a lab bag holds a force, not a road: asked for the road, replay says so
+    wrong = _cli('replay', str(bag), '--topics', '/road/height')
+    assert wrong.returncode == 2
+    assert f'{bag}: records no /road/height frames to replay' in wrong.stderr
 
 
 def test_import_refuses_a_non_uniform_time_base(tmp_path: Path) -> None:
