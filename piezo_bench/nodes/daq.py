@@ -24,7 +24,7 @@ class DaqNode(BenchNode):
         self.joiner = FrameJoiner(INPUTS, self._on_frames)
         self._clipping_reported: set[str] = set()
         for topic in INPUTS:
-            self.subscribe_frames(topic, lambda frame, topic=topic: self.joiner.add(topic, frame))
+            self.subscribe_frames(topic, lambda frame, topic=topic: self.joiner.add(topic, frame), polled=True)
         # the first log call of a process costs ~40 ms (rclpy looks up its caller through
         # inspect); made here, at start-up, the clipping warning does not stall a frame
         p = self.params

@@ -38,7 +38,7 @@ class EfficiencyMonitorNode(BenchNode):
         topics = ['/stack/energy', '/load/current'] + (['/daq/measured'] if self.use_measured else [])
         self.joiner = FrameJoiner(tuple(topics), self._on_frames)
         for topic in topics:
-            self.subscribe_frames(topic, lambda frame, topic=topic: self.joiner.add(topic, frame))
+            self.subscribe_frames(topic, lambda frame, topic=topic: self.joiner.add(topic, frame), polled=True)
         self._chunks: dict[str, list[np.ndarray]] = {
             name: [] for name in (*IDEAL_CHANNELS, 'power_W', 'energy_J', *(f'm_{c}' for c in MEASURED_CHANNELS))
         }

@@ -23,7 +23,7 @@ class HarvesterNode(BenchNode):
         law.publish(Float64(data=self.load.conductance_s))
         self._law_pub = law
         self.current_pub = self.frame_publisher('/load/current')
-        self.subscribe_frames('/stack/voltage', self._on_voltage)
+        self.subscribe_frames('/stack/voltage', self._on_voltage, polled=True)  # no loop waits on the load
         self._next = 0
 
     def _on_voltage(self, frame: Frame) -> None:

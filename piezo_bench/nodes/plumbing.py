@@ -229,8 +229,13 @@ class BenchNode(Node):
 
     def __init__(self, node_name: str, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self.window = int(self._declare('window', 8, 'credit window: frames in flight', (1, 1000)))
+        self.window = int(self._declare('window', 32, 'credit window: frames in flight', (1, 1000)))
         self.heartbeat_s = float(self._declare('heartbeat_s', 0.25, 'heartbeat period, wall clock [s]', (0.01, 10.0)))
+        self.poll_period_s = float(
+            self._declare('poll_period_s', 0.005, 'how often polled inputs are taken, wall clock [s]', (1e-4, 1.0))
+        )
+        self._polled: list[Any] = []  # subscriptions no executor sees: see subscribe_serialized
+        self._poll_timer: Any = None
         self.exit_code = 0
         self.last_sequence = -1
         self._inputs: list[Any] = []
@@ -274,13 +279,66 @@ class BenchNode(Node):
         # serialized directly: a third less CPU per message than building the Python message
         publisher.publish(encode_cdr(frame))
 
-    def subscribe_frames(self, topic: str, callback: Callable[[Frame], None]) -> Any:
+    def subscribe_frames(self, topic: str, callback: Callable[[Frame], None], *, polled: bool = False) -> Any:
+        """Frames of ``topic`` to ``callback``; ``polled``: see `subscribe_serialized`."""
+
         def on_message(raw: bytes) -> None:
             callback(decode_cdr(raw))
 
-        sub = self.create_subscription(Float64MultiArray, topic, on_message, frame_qos(self.window), raw=True)
+        sub = self.subscribe_serialized(Float64MultiArray, topic, on_message, frame_qos(self.window), polled=polled)
         self._inputs.append(sub)
         return sub
+
+    def subscribe_serialized(
+        self, msg_type: Any, topic: str, callback: Callable[[bytes], None], qos: QoSProfile, *, polled: bool = False
+    ) -> Any:
+        """A subscription that hands ``callback`` the serialized message.
+
+        An event-driven one wakes this process for every message. A *polled* one is kept
+        from the executor: its messages wait in the middleware until `take_polled` takes
+        them all, every ``poll_period_s`` and before each event-driven frame. Inputs that
+        no loop waits on are polled: a node that wakes once for several frames pays the
+        per-wake-up price (cold caches, a context switch on a shared core) once for them
+        all. Must be called before the node is added to its executor.
+        """
+        if not polled:
+            return self.create_subscription(msg_type, topic, self._taking_polled_first(callback), qos, raw=True)
+        sub = self.create_subscription(msg_type, topic, callback, qos, raw=True)
+        # rclpy's executors learn a node's subscriptions from this list when the node is
+        # added; one that is not on it never gets a new-message callback (checked in
+        # test_plumbing). Its QoS event handlers stay with the node; destroy_node ends both.
+        self._subscriptions.remove(sub)
+        self._polled.append(sub)
+        if self._poll_timer is None:
+            self._poll_timer = self.create_timer(self.poll_period_s, self.take_polled, clock=self._wall_clock)
+        return sub
+
+    def _taking_polled_first(self, callback: Callable[[bytes], None]) -> Callable[[bytes], None]:
+        def on_message(raw: bytes) -> None:
+            if self._polled:
+                self.take_polled()  # e.g. the quarter car's road frames, before its motion frame
+            callback(raw)
+
+        return on_message
+
+    def take_polled(self) -> None:
+        """Take every message waiting on the polled subscriptions and handle it."""
+        for sub in self._polled:
+            handle = sub.handle
+            while True:
+                with handle:
+                    taken = handle.take_message(sub.msg_type, True)
+                if taken is None:
+                    break
+                sub.callback(taken[0])
+
+    def destroy_node(self) -> None:
+        for sub in self._polled:  # what Node.destroy_subscription does for one on its list
+            for handler in sub.event_handlers:
+                self.remove_waitable(handler)
+            sub.destroy()
+        self._polled.clear()
+        super().destroy_node()
 
     @property
     def ready(self) -> bool:

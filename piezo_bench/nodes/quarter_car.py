@@ -34,7 +34,8 @@ class QuarterCarNode(BenchNode):
         self._next = 0
         self.force_pub = self.frame_publisher('/stack/force')
         self.state_pub = self.frame_publisher('/car/state')
-        self.subscribe_frames('/road/height', self._on_road)
+        # the road is taken when a motion frame comes (the source runs ahead), not on its own
+        self.subscribe_frames('/road/height', self._on_road, polled=True)
         self.subscribe_frames('/stack/motion', self._on_motion)
         self.create_subscription(Float64MultiArray, '/stack/law', self._on_law, latched_qos())
         warm_up_kernels()  # numba's cache load belongs to start-up, not to the first frame

@@ -98,9 +98,10 @@ class RecorderNode(BenchNode):
                 qos, bag_qos = 10, _bag_qos(10, True, False)
             self.bag.add_topic(topic, msgtype, bag_qos)
             callback = self._frame_callback(topic) if topic in self.credit_topics else self._other_callback(topic)
-            sub = self.create_subscription(_TYPES[msgtype], topic, callback, qos, raw=True)
-            if topic in self.credit_topics:
-                self._inputs.append(sub)
+            if topic in self.credit_topics:  # frames are taken a poll period's worth at a time
+                self._inputs.append(self.subscribe_serialized(_TYPES[msgtype], topic, callback, qos, polled=True))
+            else:
+                self.create_subscription(_TYPES[msgtype], topic, callback, qos, raw=True)
 
     def _frame_callback(self, topic: str) -> Any:
         def on_frame(raw: bytes) -> None:
