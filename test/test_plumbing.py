@@ -75,3 +75,46 @@ def test_polled_frames_wait_for_take_polled_and_come_in_order(context: Any) -> N
         reader.destroy_node()  # destroys the polled subscription too
         writer.destroy_node()
     assert reader._polled == []
+
+
+def test_the_transducer_stops_a_load_that_breaks_its_announced_law(
+    context: Any, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """The check of /load/current is polled: a wrong current still stops the transducer, naming the frame."""
+    from rclpy.experimental import EventsExecutor
+    from std_msgs.msg import Float64
+
+    from piezo_bench.frames import Frame
+    from piezo_bench.nodes.plumbing import BenchNode, latched_qos
+    from piezo_bench.nodes.transducer import TransducerNode
+
+    class WrongLoad(BenchNode):
+        """Announces a 51.43 kOhm resistor, then returns twice its current."""
+
+        def __init__(self) -> None:
+            super().__init__('wrong_load', context=context)
+            self.create_publisher(Float64, '/load/law', latched_qos()).publish(Float64(data=1 / 51430.0))
+            self.force_pub = self.frame_publisher('/stack/force')
+            self.current_pub = self.frame_publisher('/load/current')
+            self.voltages: list[Frame] = []
+            self.subscribe_frames('/stack/voltage', self.voltages.append)
+
+    transducer, load = TransducerNode(context=context), WrongLoad()
+    executor = EventsExecutor(context=context)
+    executor.add_node(transducer)
+    executor.add_node(load)
+    try:
+        _spin_until(executor, lambda: transducer.ready and load.ready)
+        load.publish_frame(load.force_pub, Frame.of(0, 0.0, 1e-3, force_N=np.full(100, 1000.0)))
+        _spin_until(executor, lambda: bool(load.voltages))
+        assert load.voltages, 'the transducer published no voltage'
+        wrong = 2.0 * load.voltages[0].channel('voltage_V') / 51430.0
+        load.publish_frame(load.current_pub, Frame.of(0, 0.0, 1e-3, current_A=wrong))
+        with pytest.raises(SystemExit):
+            _spin_until(executor, lambda: False, timeout_s=5.0)
+        assert transducer.exit_code == 1
+        assert 'load current of frame 0 disagrees with its announced port law' in capfd.readouterr().err
+    finally:
+        executor.shutdown()
+        transducer.destroy_node()
+        load.destroy_node()
