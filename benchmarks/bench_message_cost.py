@@ -11,6 +11,9 @@ bench, so that a slow bench run can be told apart from a slow machine:
    virtual machine the caches are cold after a sleep, and every node sleeps between frames;
 2. one publisher and one subscriber process exchanging raw 100-sample frames with the
    bench's QoS, paced at several rates: the CPU per message on each side, from getrusage.
+   The subscriber is a bench node (`BenchNode`), once event-driven (woken per message)
+   and once polled (taking whatever has come every ``poll_period_s``, 10 ms), as the
+   bench's nodes off the mechanical loop are.
 
 Each process is shut down cleanly, so that Fast DDS removes its shared-memory files.
 """
@@ -64,13 +67,25 @@ def _role(role: str, messages: int, rate: float) -> None:
     from rclpy.experimental import EventsExecutor
     from std_msgs.msg import Float64MultiArray
 
-    from piezo_bench.nodes.plumbing import frame_qos
+    from piezo_bench.nodes.plumbing import BenchNode, frame_qos
 
     rclpy.init()
-    node = rclpy.create_node(f'message_cost_{role}')
+    qos = frame_qos(64)
+    if role == 'pub':
+        node = rclpy.create_node('message_cost_pub')
+    else:
+        received = [0]
+        first_cpu: list[float] = []
+
+        def on_frame(_: Frame) -> None:
+            if not first_cpu:
+                first_cpu.append(_cpu_s())
+            received[0] += 1
+
+        node = BenchNode('message_cost_sub')
+        node.subscribe_frames('/message_cost', on_frame, polled=role == 'polled')
     executor = EventsExecutor()
     executor.add_node(node)
-    qos = frame_qos(8)
     if role == 'pub':
         publisher = node.create_publisher(Float64MultiArray, '/message_cost', qos)
         raw = encode_cdr(_frame())
@@ -86,17 +101,8 @@ def _role(role: str, messages: int, rate: float) -> None:
         print(f'{1e6 * (_cpu_s() - started_cpu) / messages:.1f}', flush=True)
         time.sleep(0.5)  # the subscriber takes the last ones
     else:
-        received = [0]
-        first_cpu: list[float] = []
-
-        def on_message(_: bytes) -> None:
-            if not first_cpu:
-                first_cpu.append(_cpu_s())
-            received[0] += 1
-
-        node.create_subscription(Float64MultiArray, '/message_cost', on_message, qos, raw=True)
         deadline = time.monotonic() + 60.0
-        # a reader that falls behind loses the oldest frames (history 16): stop once it is quiet
+        # a reader that falls behind loses the oldest frames (history 128): stop once it is quiet
         last, quiet_since = -1, time.monotonic()
         while received[0] < messages and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
@@ -114,32 +120,34 @@ def _role(role: str, messages: int, rate: float) -> None:
 
 def message_cost(messages: int, domain_id: int) -> None:
     print(f'\n2. rclpy + Fast DDS, one publisher -> one subscriber, {messages} raw frames each (us of CPU per message)')
-    print(f'   {"rate":<24} {"publisher":>10} {"subscriber":>11} {"received":>9}')
+    print(f'   {"rate":<16} {"subscriber":<14} {"publisher":>10} {"subscriber":>11} {"received":>9}')
     with tempfile.TemporaryDirectory(prefix='message_cost_') as logs:
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
         env.setdefault('ROS_LOG_DIR', logs)
         env.setdefault('HOME', logs)
         for rate in RATES_PER_S:
-            args = [str(messages), str(rate)]
-            here = os.path.abspath(__file__)
-            sub = subprocess.Popen(
-                [sys.executable, here, '--role', 'sub', *args], env=env, stdout=subprocess.PIPE, text=True
-            )
-            pub = subprocess.run(
-                [sys.executable, here, '--role', 'pub', *args], env=env, capture_output=True, text=True
-            )
-            sub_out, _ = sub.communicate(timeout=120)
-            pub_us = pub.stdout.strip() or 'failed'
-            sub_us, received = [*sub_out.split(), '?', '?'][:2]
-            label = f'{rate:.0f} per second'
-            print(f'   {label:<24} {pub_us:>10} {sub_us:>11} {received:>9}')
+            for kind in ('event', 'polled'):
+                args = [str(messages), str(rate)]
+                here = os.path.abspath(__file__)
+                sub = subprocess.Popen(
+                    [sys.executable, here, '--role', kind, *args], env=env, stdout=subprocess.PIPE, text=True
+                )
+                pub = subprocess.run(
+                    [sys.executable, here, '--role', 'pub', *args], env=env, capture_output=True, text=True
+                )
+                sub_out, _ = sub.communicate(timeout=120)
+                pub_us = pub.stdout.strip() or 'failed'
+                sub_us, received = [*sub_out.split(), '?', '?'][:2]
+                label = f'{rate:.0f} per second'
+                kind_label = 'woken per msg' if kind == 'event' else 'polled, 10 ms'
+                print(f'   {label:<16} {kind_label:<14} {pub_us:>10} {sub_us:>11} {received:>9}')
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--messages', type=int, default=1500)
     parser.add_argument('--domain-id', type=int, default=99)
-    parser.add_argument('--role', choices=('pub', 'sub'), help=argparse.SUPPRESS)
+    parser.add_argument('--role', choices=('pub', 'event', 'polled'), help=argparse.SUPPRESS)
     parser.add_argument('role_args', nargs='*', help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role:
