@@ -45,6 +45,18 @@ def test_utm_run_through_every_node_equals_the_inprocess_engine(ros_env: dict[st
         assert all(cpu is not None and 0.0 <= cpu < outcome.run_wall_s * 2 + 1.0 for cpu in outcome.node_cpu_s.values())
 
 
+def test_a_real_time_run_is_paced_to_the_wall_clock_and_computes_the_same(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    """--real-time: the source keeps to the wall clock (a lower bound, safe on a busy machine)."""
+    config = RunConfig(scenario='utm', waveform='sine', force_kn=1.0, frequency_hz=2.0, duration_s=1.5, real_time=True)
+    outcome = _runner(config, tmp_path).run()
+    assert outcome.run_wall_s >= 1.45  # its last frame is due 1.5 s (of sim time and wall time) after the first
+    expected = simulate_utm(SineExcitation(1000.0, 2.0), 1.5).report.to_dict()
+    for name in FIGURES:
+        assert outcome.report['ideal'][name] == pytest.approx(expected['ideal'][name], rel=1e-12), name
+
+
 def test_road_run_through_every_node_is_deterministic_and_matches_the_engines(
     ros_env: dict[str, str], tmp_path: Path
 ) -> None:
