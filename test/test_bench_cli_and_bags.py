@@ -85,10 +85,14 @@ def test_the_main_job_runs_the_nodes_prints_the_report_and_leaves_a_bag(
     # the bag opens with rosbags and the Jazzy typestore alone, and every message decodes
     typestore = get_typestore(Stores.ROS2_JAZZY)
     counts: dict[str, int] = {}
+    stamps: dict[str, int] = {}
     with Reader(bag) as reader:
-        for connection, _, raw in reader.messages():
+        for connection, stamp, raw in reader.messages():
             typestore.deserialize_cdr(raw, connection.msgtype)
             counts[connection.topic] = counts.get(connection.topic, 0) + 1
+            stamps[connection.topic] = max(stamps.get(connection.topic, 0), stamp)
+    # the report is stamped with the sim time of the last frame: the recorder took the frames first
+    assert stamps['/efficiency/report'] == stamps['/road/height'] == 5_000_000_000
     text = (bag / 'metadata.yaml').read_text()
     assert text.startswith('rosbag2_bagfile_information:\n')  # the closed bag's is block YAML, for people
     metadata = yaml.safe_load(text)['rosbag2_bagfile_information']

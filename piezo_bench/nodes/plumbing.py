@@ -290,7 +290,13 @@ class BenchNode(Node):
         return sub
 
     def subscribe_serialized(
-        self, msg_type: Any, topic: str, callback: Callable[[bytes], None], qos: QoSProfile, *, polled: bool = False
+        self,
+        msg_type: Any,
+        topic: str,
+        callback: Callable[[bytes], None],
+        qos: QoSProfile | int,
+        *,
+        polled: bool = False,
     ) -> Any:
         """A subscription that hands ``callback`` the serialized message.
 

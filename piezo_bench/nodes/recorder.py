@@ -98,10 +98,12 @@ class RecorderNode(BenchNode):
                 qos, bag_qos = 10, _bag_qos(10, True, False)
             self.bag.add_topic(topic, msgtype, bag_qos)
             callback = self._frame_callback(topic) if topic in self.credit_topics else self._other_callback(topic)
-            if topic in self.credit_topics:  # frames are taken a poll period's worth at a time
-                self._inputs.append(self.subscribe_serialized(_TYPES[msgtype], topic, callback, qos, polled=True))
-            else:
-                self.create_subscription(_TYPES[msgtype], topic, callback, qos, raw=True)
+            # frames are taken a poll period's worth at a time; any other message takes the
+            # waiting frames first, so that it goes into the bag after them, as it was sent
+            polled = topic in self.credit_topics
+            sub = self.subscribe_serialized(_TYPES[msgtype], topic, callback, qos, polled=polled)
+            if polled:
+                self._inputs.append(sub)
 
     def _frame_callback(self, topic: str) -> Any:
         def on_frame(raw: bytes) -> None:
