@@ -188,7 +188,7 @@ class BenchRunner:
         log_dir: Path | None = None,
         timeout_s: float = 10.0,
         startup_timeout_s: float = 60.0,
-        window: int = 64,
+        window: int = 256,
         progress: Callable[[float], None] | None = None,
         total_frames: int = 0,
         source: str | None = None,

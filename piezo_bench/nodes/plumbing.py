@@ -229,10 +229,10 @@ class BenchNode(Node):
 
     def __init__(self, node_name: str, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self.window = int(self._declare('window', 64, 'credit window: frames in flight', (1, 1000)))
+        self.window = int(self._declare('window', 256, 'credit window: frames in flight', (1, 1000)))
         self.heartbeat_s = float(self._declare('heartbeat_s', 0.25, 'heartbeat period, wall clock [s]', (0.01, 10.0)))
         self.poll_period_s = float(
-            self._declare('poll_period_s', 0.01, 'how often polled inputs are taken, wall clock [s]', (1e-4, 1.0))
+            self._declare('poll_period_s', 0.02, 'how often polled inputs are taken, wall clock [s]', (1e-4, 1.0))
         )
         self._polled: list[Any] = []  # subscriptions no executor sees: see subscribe_serialized
         self._poll_timer: Any = None
