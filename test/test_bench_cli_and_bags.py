@@ -97,7 +97,7 @@ def test_the_main_job_runs_the_nodes_prints_the_report_and_leaves_a_bag(
     assert text.startswith('rosbag2_bagfile_information:\n')  # the closed bag's is block YAML, for people
     metadata = yaml.safe_load(text)['rosbag2_bagfile_information']
     config = json.loads(metadata['custom_data']['piezo_bench.config'])
-    assert counts['/road/height'] == counts['/stack/force'] == counts['/daq/measured'] == 51
+    assert counts['/road/height'] == counts['/stack/force'] == counts['/daq/measured'] == counts['/car/state'] == 51
     assert counts['/efficiency/report'] == 1
     assert counts['/bench/config'] == 1
     assert config['road_class'] == 'C'

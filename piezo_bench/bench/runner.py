@@ -242,6 +242,8 @@ class BenchRunner:
             params: dict[str, Any] = {'use_sim_time': True, 'window': self.window}
             if name == self.source:
                 params['sinks'] = sinks
+            if name == 'quarter_car':
+                params['publish_car_state'] = self.bag is not None
             if name == 'recorder':
                 assert self.bag is not None
                 params.update(

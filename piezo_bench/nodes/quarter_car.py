@@ -28,6 +28,10 @@ class QuarterCarNode(BenchNode):
         self.params: QuarterCarParams = declare_dataclass(self, QuarterCarParams, 'car.')
         self.sample_rate_hz = float(self._declare('sample_rate_hz', 1000.0, 'sample rate [Hz]', (1.0, 1e6)))
         self.lag = int(self._declare('residual_lag_frames', 2, 'frames the residual force arrives late', (1, 100)))
+        # only a recorder reads the car's state; the runner turns it off when nothing records.
+        # Not "when a reader is matched": a reader matched late gets the frames from the
+        # topic's history, but only those that were published
+        self.publish_state = bool(self._declare('publish_car_state', True, 'publish /car/state'))
         self.plant: QuarterCarPlant | None = None
         self._road: dict[int, Frame] = {}
         self._motion: dict[int, Frame] = {}
@@ -76,7 +80,7 @@ class QuarterCarNode(BenchNode):
             )
             out = self.plant.advance(road.channel('road_height_m'), residual)
             self.publish_frame(self.force_pub, Frame.of(k, road.t0_s, road.period_s, force_N=out.force))
-            if self.state_pub.get_subscription_count() > 0:  # only the recorder reads it
+            if self.publish_state:
                 self.publish_frame(
                     self.state_pub,
                     Frame.of(
