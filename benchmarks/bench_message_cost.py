@@ -30,7 +30,7 @@ import time
 
 import numpy as np
 
-from piezo_bench.frames import Frame, decode_cdr, encode_cdr
+from piezo_bench.frames import CREDIT_WINDOW_FRAMES, Frame, decode_cdr, encode_cdr
 
 RATES_PER_S = (10000.0, 3000.0, 500.0)
 SLEEPS_S = (0.0, 5e-5, 6.7e-4, 3.3e-3)
@@ -70,7 +70,7 @@ def _role(role: str, messages: int, rate: float) -> None:
     from piezo_bench.nodes.plumbing import BenchNode, frame_qos
 
     rclpy.init()
-    qos = frame_qos(64)
+    qos = frame_qos(CREDIT_WINDOW_FRAMES)  # the bench's QoS
     if role == 'pub':
         node = rclpy.create_node('message_cost_pub')
     else:

@@ -62,6 +62,7 @@ def _idle_reader_process(domain: int) -> None:
     from rclpy.signals import SignalHandlerOptions
     from std_msgs.msg import Float64MultiArray
 
+    from piezo_bench.frames import CREDIT_WINDOW_FRAMES
     from piezo_bench.nodes.plumbing import FRAME_TOPICS, frame_qos
 
     os.environ['ROS_DOMAIN_ID'] = str(domain)
@@ -70,7 +71,7 @@ def _idle_reader_process(domain: int) -> None:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('idle_reader')
     for topic in FRAME_TOPICS:  # no executor: the middleware receives, nothing takes
-        node.create_subscription(Float64MultiArray, topic, lambda _: None, frame_qos(8), raw=True)
+        node.create_subscription(Float64MultiArray, topic, lambda _: None, frame_qos(CREDIT_WINDOW_FRAMES), raw=True)
     while not stop:
         time.sleep(0.05)
     node.destroy_node()

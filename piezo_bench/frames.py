@@ -26,11 +26,26 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['HEADER_LENGTH', 'Frame', 'FrameError', 'decode', 'decode_cdr', 'encode_cdr', 'encode_into', 'frame_header']
+__all__ = [
+    'CREDIT_WINDOW_FRAMES',
+    'HEADER_LENGTH',
+    'Frame',
+    'FrameError',
+    'decode',
+    'decode_cdr',
+    'encode_cdr',
+    'encode_into',
+    'frame_header',
+]
 
 FloatArray = NDArray[np.float64]
 
 HEADER_LENGTH = 3
+
+#: Default credit window: how many frames a source may run ahead of its slowest sink. Wide
+#: enough that the 20 ms polls of harvester, DAQ and monitor in a row never hold the source
+#: back; the frame topics keep twice as many (see ``nodes.plumbing.frame_qos``).
+CREDIT_WINDOW_FRAMES = 256
 
 
 class FrameError(ValueError):

@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from ..frames import CREDIT_WINDOW_FRAMES
+
 __all__ = ['BenchError', 'BenchRunner', 'NodeProcess', 'config_dir', 'node_command']
 
 #: Nodes of each scenario, upstream first (the order names the culprit of a stall).
@@ -188,7 +190,7 @@ class BenchRunner:
         log_dir: Path | None = None,
         timeout_s: float = 10.0,
         startup_timeout_s: float = 60.0,
-        window: int = 256,
+        window: int = CREDIT_WINDOW_FRAMES,
         progress: Callable[[float], None] | None = None,
         total_frames: int = 0,
         source: str | None = None,

@@ -29,7 +29,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray
 
 from ..core import ParameterError
-from ..frames import Frame, decode_cdr, encode_cdr
+from ..frames import CREDIT_WINDOW_FRAMES, Frame, decode_cdr, encode_cdr
 
 __all__ = [
     'FRAME_TOPICS',
@@ -229,7 +229,7 @@ class BenchNode(Node):
 
     def __init__(self, node_name: str, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self.window = int(self._declare('window', 256, 'credit window: frames in flight', (1, 1000)))
+        self.window = int(self._declare('window', CREDIT_WINDOW_FRAMES, 'credit window: frames in flight', (1, 1000)))
         self.heartbeat_s = float(self._declare('heartbeat_s', 0.25, 'heartbeat period, wall clock [s]', (0.01, 10.0)))
         self.poll_period_s = float(
             self._declare('poll_period_s', 0.02, 'how often polled inputs are taken, wall clock [s]', (1e-4, 1.0))
