@@ -235,7 +235,6 @@ class BenchNode(Node):
             self._declare('poll_period_s', 0.02, 'how often polled inputs are taken, wall clock [s]', (1e-4, 1.0))
         )
         self._polled: list[Any] = []  # subscriptions no executor sees: see subscribe_serialized
-        self._poll_timer: Any = None
         self.exit_code = 0
         self.last_sequence = -1
         self._inputs: list[Any] = []
@@ -314,9 +313,9 @@ class BenchNode(Node):
         # added; one that is not on it never gets a new-message callback (checked in
         # test_plumbing). Its QoS event handlers stay with the node; destroy_node ends both.
         self._subscriptions.remove(sub)
+        if not self._polled:  # the first one: one timer takes them all
+            self.create_timer(self.poll_period_s, self.take_polled, clock=self._wall_clock)
         self._polled.append(sub)
-        if self._poll_timer is None:
-            self._poll_timer = self.create_timer(self.poll_period_s, self.take_polled, clock=self._wall_clock)
         return sub
 
     def _taking_polled_first(self, callback: Callable[[bytes], None]) -> Callable[[bytes], None]:
