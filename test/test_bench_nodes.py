@@ -45,6 +45,17 @@ def test_utm_run_through_every_node_equals_the_inprocess_engine(ros_env: dict[st
         assert all(cpu is not None and 0.0 <= cpu < outcome.run_wall_s * 2 + 1.0 for cpu in outcome.node_cpu_s.values())
 
 
+def test_a_utm_step_runs_through_every_node_to_its_decayed_end(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """After a step the current decays to ~1e-7 of the stack's states: the load-current check
+    must still hold it against the announced law, not fail the run on rounding."""
+    config = RunConfig(scenario='utm', waveform='step', force_kn=1.0, duration_s=2.0)
+    outcome = _runner(config, tmp_path).run()
+    assert set(outcome.exit_codes.values()) == {0}
+    expected = simulate_utm(config.excitation(), 2.0).report.to_dict()
+    for name in FIGURES:
+        assert outcome.report['ideal'][name] == pytest.approx(expected['ideal'][name], rel=1e-12), name
+
+
 def test_a_real_time_run_is_paced_to_the_wall_clock_and_computes_the_same(
     ros_env: dict[str, str], tmp_path: Path
 ) -> None:

@@ -49,7 +49,7 @@ class TransducerNode(BenchNode):
         self.sim: StepSimulator | None = None
         self.conductance_s: float | None = None
         self._force: dict[int, Frame] = {}
-        self._own_current: dict[int, np.ndarray] = {}
+        self._law_current: dict[int, np.ndarray] = {}  # G v_p of each voltage frame sent
         self._next = 0
         self.motion_pub = self.frame_publisher('/stack/motion')
         self.voltage_pub = self.frame_publisher('/stack/voltage')
@@ -135,17 +135,22 @@ class TransducerNode(BenchNode):
                 ),
             )
             if self.check_load_current:
-                self._own_current[k] = out.output('current')
+                # the announced law applied to the very voltage the load was sent; not the
+                # model's own current, which is G v_p too but is summed from the states in
+                # another order: once the current has decayed far below the states (a step
+                # after a few RC times) their rounding alone exceeded the tolerance
+                assert self.conductance_s is not None  # the model was built with it
+                self._law_current[k] = self.conductance_s * voltage
             self.last_sequence = k
             self._next += 1
 
     def _on_current(self, frame: Frame) -> None:
-        own = self._own_current.pop(frame.sequence, None)
-        if own is None:
+        expected = self._law_current.pop(frame.sequence, None)
+        if expected is None:
             return
         theirs = frame.channel('current_A')
-        scale = max(float(np.max(np.abs(own))), 1e-15)
-        if own.shape != theirs.shape or float(np.max(np.abs(own - theirs))) > CURRENT_TOLERANCE * scale:
+        scale = max(float(np.max(np.abs(expected))), 1e-15)
+        if expected.shape != theirs.shape or float(np.max(np.abs(expected - theirs))) > CURRENT_TOLERANCE * scale:
             self.fail(f'load current of frame {frame.sequence} disagrees with its announced port law')
 
 
