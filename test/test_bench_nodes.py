@@ -151,6 +151,23 @@ def test_an_invalid_parameter_fails_the_run_naming_node_and_parameter(ros_env: d
         runner.run()
 
 
+def test_a_node_that_stops_itself_mid_run_is_named_with_its_own_words(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """A DAQ sampling at another rate than the frames stops at the first frame; the runner's
+    error is the node's own line, not the traceback rclpy logs after it."""
+    config = RunConfig(scenario='utm', duration_s=2.0)
+    overrides = config.node_overrides()
+    overrides['daq'] = {'daq.sample_rate_hz': 500.0}
+    runner = BenchRunner(
+        'utm', overrides, domain_id=int(os.environ['ROS_DOMAIN_ID']), log_dir=tmp_path / 'logs', total_frames=21
+    )
+    with pytest.raises(BenchError) as failure:
+        runner.run()
+    message = str(failure.value)
+    assert message.startswith('node daq')
+    assert message.splitlines()[-1] == 'daq: error: frames arrive at 1000.0 Hz, the DAQ samples at 500.0 Hz'
+    assert 'File "' not in message
+
+
 def _read_latched(env: dict[str, str], node: str, topic: str, msg_type: Any, extra: list[str]) -> Any:
     """Start ``node`` with ``extra`` ROS arguments and read the first message it latches on ``topic``."""
     import rclpy

@@ -126,12 +126,16 @@ class NodeProcess:
         return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
     def log_tail(self, lines: int = 6) -> str:
+        """What the node said of its end: its own ``NAME: error: ...`` line if it wrote one
+        (a node that stops itself does, and rclpy then logs the exception's traceback after
+        it), else the last ``lines`` lines of its log."""
         try:
             text = self.log_path.read_text(errors='replace').strip().splitlines()
         except OSError:
             return ''
         useful = [line for line in text if 'RTPS_TRANSPORT_SHM' not in line]
-        return '\n'.join(useful[-lines:])
+        own_words = [line for line in useful if ': error: ' in line]
+        return own_words[-1] if own_words else '\n'.join(useful[-lines:])
 
     def interrupt(self) -> None:
         """Send SIGINT once (the node shuts down cleanly)."""
