@@ -54,6 +54,20 @@ def test_bad_input_gives_a_one_line_error(args: list[str], needle: str) -> None:
     assert len(result.stderr.strip().splitlines()) == 1
 
 
+def test_a_step_run_prints_its_mean_powers_not_a_table_of_dashes(tmp_path: Path) -> None:
+    """A step has no cycle, so Tables 1-4 have nothing to show: the run's mean powers are printed."""
+    out = tmp_path / 'step.json'
+    result = _cli(
+        'run', 'utm', '--waveform', 'step', '--duration-s', '2', '--engine', 'inprocess', '--report-json', str(out)
+    )
+    assert result.returncode == 0, result.stderr
+    assert 'mean powers over the run' in result.stdout
+    assert 'Tables 1-4 style' not in result.stdout
+    ideal = json.loads(out.read_text())['ideal']
+    assert f'{ideal["P_ele_W"] * 1e3:.4f}' in result.stdout
+    assert f'{ideal["eta_NP"] * 1e2:.3f}' in result.stdout
+
+
 def test_malformed_profile_csv_is_named(tmp_path: Path) -> None:
     bad = tmp_path / 'force.csv'
     bad.write_text('time_s,force_N\n0.0,100.0\n0.001,abc\n')

@@ -17,9 +17,15 @@ def _fmt(value: Any, scale: float, digits: int) -> str:
 
 def format_road_table(report: Mapping[str, Any], road_label: str) -> str:
     """Table 8 columns: road class, mean P_ele [mW], mean P_mec [mW], eta_NP [%]."""
+    return _mean_power_table(report, 'Table 8 style: quarter car with the PE stack', 'road', road_label)
+
+
+def _mean_power_table(report: Mapping[str, Any], title: str, label_header: str, label: str) -> str:
+    """Table 8's columns (mean powers over the run, eta_NP) after one labelling column."""
+    width = max(6, len(label_header))
     lines = [
-        'Table 8 style: quarter car with the PE stack',
-        f'{"signals":<10} {"road":<6} {"P_ele (mW)":>11} {"P_mec,in (mW)":>14} '
+        title,
+        f'{"signals":<10} {label_header:<{width}} {"P_ele (mW)":>11} {"P_mec,in (mW)":>14} '
         f'{"P_mec,net (mW)":>15} {"eta_NP (%)":>11}',
     ]
     for kind in ('ideal', 'measured'):
@@ -27,7 +33,7 @@ def format_road_table(report: Mapping[str, Any], road_label: str) -> str:
         if not fig:
             continue
         lines.append(
-            f'{kind:<10} {road_label:<6} {_fmt(fig["P_ele_W"], 1e3, 4):>11} '
+            f'{kind:<10} {label:<{width}} {_fmt(fig["P_ele_W"], 1e3, 4):>11} '
             f'{_fmt(fig["P_mec_in_W"], 1e3, 3):>14} {_fmt(fig["P_mec_net_W"], 1e3, 3):>15} '
             f'{_fmt(fig["eta_NP"], 1e2, 3):>11}'
         )
@@ -73,9 +79,12 @@ def format_report(report: Mapping[str, Any], header: bool = True) -> str:
     if scenario == 'road':
         label = 'profile' if config.get('road_profile') else str(config.get('road_class', '-'))
         table = format_road_table(report, label)
-    else:
+    elif any('E_ele_J' in (report.get(kind) or {}) for kind in ('ideal', 'measured')):  # periodic: per cycle
         force_kn = float(config.get('force_kn', math.nan))
         table = format_utm_table(report, force_kn, float(config.get('load_kohm', math.nan)))
+    else:  # a step or a force profile has no cycle: the run's mean powers
+        title = 'UTM run without a period (step or profile): mean powers over the run'
+        table = _mean_power_table(report, title, 'F (kN)', _fmt(config.get('force_kn'), 1.0, 2))
     head = (
         f'{scenario} run, engine {report.get("engine")}: {report.get("duration_s", 0.0):.1f} s simulated '
         f'({report.get("samples")} samples) in {report.get("wall_time_s", 0.0):.2f} s wall time, '
