@@ -12,10 +12,12 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import read_latched
 
-from piezo_bench.bench.runner import BenchError, BenchRunner, config_dir
+from piezo_bench.bench.runner import BenchError, BenchRunner
 from piezo_bench.bench.scenario import RunConfig
 from piezo_bench.core import RoadParams, SineExcitation, simulate_road, simulate_road_split, simulate_utm
+from piezo_bench.share import config_dir
 
 FIGURES = ('P_ele_W', 'P_mec_net_W', 'P_mec_in_W', 'eta_NP')
 
@@ -170,37 +172,8 @@ def test_a_node_that_stops_itself_mid_run_is_named_with_its_own_words(ros_env: d
 
 def _read_latched(env: dict[str, str], node: str, topic: str, msg_type: Any, extra: list[str]) -> Any:
     """Start ``node`` with ``extra`` ROS arguments and read the first message it latches on ``topic``."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-    proc = subprocess.Popen(
-        [sys.executable, '-m', f'piezo_bench.nodes.{node}', '--ros-args', *extra],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    context = Context()
-    rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
-    try:
-        reader = rclpy.create_node('latched_reader', context=context)
-        got: list[Any] = []
-        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        reader.create_subscription(msg_type, topic, got.append, qos)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(reader)
-        deadline = time.monotonic() + 60.0
-        while not got and time.monotonic() < deadline and proc.poll() is None:
-            executor.spin_once(timeout_sec=0.1)
-        executor.shutdown()
-        reader.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=context)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
-    assert got, f'no {topic} from the {node}: {err.decode()[-500:]}'
-    return got[0]
+    command = [sys.executable, '-m', f'piezo_bench.nodes.{node}', '--ros-args', *extra]
+    return read_latched(env, command, topic, msg_type)[0]
 
 
 def _read_law(env: dict[str, str], extra: list[str]) -> float:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ..bag import BagError
 from ..core import ParameterError
+from ..share import PackageDataError
 from .csvio import InputFileError, write_columns
 from .runner import SOURCES as SOURCE_OF
 from .runner import BenchError, BenchRunner
@@ -347,7 +348,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _command_replay(args)
         if args.command == 'identify':
             return _command_identify(args)
-    except (ParameterError, InputFileError, BenchError, BagError) as exc:
+    except (ParameterError, InputFileError, BenchError, BagError, PackageDataError) as exc:
         print(f'piezo-bench: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:

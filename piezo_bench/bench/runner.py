@@ -27,8 +27,9 @@ from pathlib import Path
 from typing import IO, Any
 
 from ..frames import CREDIT_WINDOW_FRAMES
+from ..share import config_dir, share_file
 
-__all__ = ['BenchError', 'BenchRunner', 'NodeProcess', 'config_dir', 'node_command']
+__all__ = ['BenchError', 'BenchRunner', 'NodeProcess', 'node_command']
 
 #: Nodes of each scenario, upstream first (the order names the culprit of a stall).
 PIPELINES: dict[str, tuple[str, ...]] = {
@@ -54,18 +55,6 @@ FRAME_TOPICS: dict[str, tuple[str, ...]] = {
 
 class BenchError(RuntimeError):
     """The run failed: a node died or stalled, or never became ready. The message names it."""
-
-
-def config_dir() -> Path:
-    """The scenario YAML files: the source checkout's ``config/`` or the installed share."""
-    here = Path(__file__).resolve().parents[2] / 'config'
-    if (here / 'road.yaml').is_file():
-        return here
-    installed = Path(sys.prefix) / 'share' / 'piezo_bench' / 'config'
-    if (installed / 'road.yaml').is_file():
-        return installed
-    msg = f'cannot find the scenario files road.yaml/utm.yaml in {here} or {installed}'
-    raise BenchError(msg)
 
 
 def _param_text(value: Any) -> str:
@@ -241,7 +230,7 @@ class BenchRunner:
         return env
 
     def _commands(self) -> list[NodeProcess]:
-        params_file = config_dir() / f'{self.scenario}.yaml'
+        params_file = share_file('config', f'{self.scenario}.yaml')
         sinks = ['efficiency_monitor'] + (['recorder'] if self.bag is not None else [])
         out = []
         for name in self._node_list():
