@@ -23,13 +23,26 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(include=[PACKAGE, f'{PACKAGE}.*']),
+    # ROS's share/ layout, found at run time by piezo_bench.share (checkout, prefix, ament index)
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
-        (f'share/{PACKAGE}/config', glob('config/*.yaml') + glob('config/*.xml')),
-        (f'share/{PACKAGE}/launch', glob('launch/*.py')),
+        (f'share/{PACKAGE}/config', sorted(glob('config/*'))),
+        (f'share/{PACKAGE}/launch', sorted(glob('launch/*.launch.py'))),
     ],
-    install_requires=['setuptools'],
+    # What pip must bring; the lower bounds are Ubuntu 24.04's (ROS 2 Jazzy's) packages where
+    # they exist. Exact pins for the README's set-up stay in requirements.txt. rclpy and the
+    # message packages are not here: they come from a ROS install (or requirements.txt's
+    # PyPI wheels), which pip cannot see as distributions.
+    install_requires=[
+        'numpy>=1.26',
+        'scipy>=1.11',
+        'numba>=0.59',
+        'rosbags>=0.10',
+        'PyYAML>=6.0',
+        'matplotlib>=3.6',
+    ],
+    extras_require={'test': ['pytest']},
     zip_safe=True,
     maintainer='piezo_bench developers',
     maintainer_email='piezo-bench@example.org',
