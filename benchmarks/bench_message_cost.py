@@ -67,7 +67,8 @@ def _role(role: str, messages: int, rate: float) -> None:
     from rclpy.experimental import EventsExecutor
     from std_msgs.msg import Float64MultiArray
 
-    from piezo_bench.nodes.plumbing import BenchNode, frame_qos
+    from piezo_bench.nodes.bench_node import BenchNode
+    from piezo_bench.nodes.qos import frame_qos
 
     rclpy.init()
     qos = frame_qos(CREDIT_WINDOW_FRAMES)  # the bench's QoS

@@ -62,8 +62,9 @@ def _idle_reader_process(domain: int) -> None:
     from rclpy.signals import SignalHandlerOptions
     from std_msgs.msg import Float64MultiArray
 
+    from piezo_bench.contract import FRAME_TOPICS
     from piezo_bench.frames import CREDIT_WINDOW_FRAMES
-    from piezo_bench.nodes.plumbing import FRAME_TOPICS, frame_qos
+    from piezo_bench.nodes.qos import frame_qos
 
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     stop: list[int] = []

@@ -14,7 +14,6 @@ road_generator:
       speed_m_per_s: 13.888888888888889   # 50 km/h
       cutoff_cycles_per_m: 0.011
       seed: 1
-      sample_rate_hz: 1000.0
 
 quarter_car:
   ros__parameters:
@@ -54,8 +53,8 @@ harvester:
 daq:
   ros__parameters:
     use_sim_time: true
+    sample_rate_hz: 1000.0
     daq:                         # dSpace MicroLabBox (MODEL.md section 4)
-      sample_rate_hz: 1000.0
       adc_bits: 16
       adc_range_v: 10.0
       force_range_n: 25000.0

@@ -41,8 +41,8 @@ harvester:
 daq:
   ros__parameters:
     use_sim_time: true
+    sample_rate_hz: 1000.0
     daq:                         # dSpace MicroLabBox (MODEL.md section 4)
-      sample_rate_hz: 1000.0
       adc_bits: 16
       adc_range_v: 10.0
       force_range_n: 25000.0

@@ -22,18 +22,20 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
+from .contract import EXPORT_COLUMNS, TOPICS
+
 if TYPE_CHECKING:  # rosbags loads on first use: the CLI's start-up does not pay for it
     from rosbags.interfaces import Qos
     from rosbags.rosbag2 import Reader, Writer
     from rosbags.typesys.store import Typestore
 
 __all__ = [
-    'EXPORT_COLUMNS',
     'STORAGES',
     'BagError',
     'SplitBagWriter',
     'export_columns',
     'jazzy_typestore',
+    'json_in_rosbags_writer',
     'open_reader',
     'read_frame_topics',
 ]
@@ -84,10 +86,21 @@ class _JsonSafeDump:
 
 
 @contextmanager
-def _json_in_rosbags_writer() -> Iterator[None]:
+def json_in_rosbags_writer() -> Iterator[None]:
+    """The adapter: inside the block, rosbags' Writer dumps its YAML with `_JsonSafeDump`.
+
+    rosbags offers no hook for its dumper: ``rosbags.rosbag2.writer`` builds a ruamel
+    ``YAML(typ='safe')`` from its module global ``YAML`` in ``add_connection`` and ``close``,
+    so the adapter swaps that global for the block and puts it back after, even on error
+    (the recorder is single-threaded). A rosbags without that global gets no swap and
+    writes its own YAML, slower; ``test_bag_adapter`` fails loudly on such an upgrade.
+    """
     import rosbags.rosbag2.writer as writer_module
 
-    original = writer_module.YAML
+    original = getattr(writer_module, 'YAML', None)
+    if original is None:
+        yield
+        return
     writer_module.YAML = _JsonSafeDump  # type: ignore[misc,assignment]
     try:
         yield
@@ -145,7 +158,7 @@ class SplitBagWriter:
             spec = self._topics[topic]
             # the QoS must be the split's own too: rosbags matches a storage file's channels
             # against metadata.yaml, QoS included
-            with _json_in_rosbags_writer():
+            with json_in_rosbags_writer():
                 connection = self._writer.add_connection(
                     spec.name, spec.msgtype, typestore=jazzy_typestore(), offered_qos_profiles=spec.qos
                 )
@@ -186,7 +199,7 @@ class SplitBagWriter:
 
     def _close_split(self, final: bool = False) -> None:
         assert self._writer is not None
-        with _json_in_rosbags_writer():
+        with json_in_rosbags_writer():
             self._writer.close()
         self._writer = None
         folder = self._split_dir()
@@ -282,22 +295,6 @@ def open_reader(path: str | Path) -> Reader:
     return reader
 
 
-#: What `export` writes: column name -> (topic, channel).
-EXPORT_COLUMNS: dict[str, tuple[str, str]] = {
-    'road_height': ('/road/height', 'road_height_m'),
-    'force': ('/stack/force', 'force_N'),
-    'displacement': ('/stack/motion', 'displacement_m'),
-    'velocity': ('/stack/motion', 'velocity_m_per_s'),
-    'voltage': ('/stack/voltage', 'voltage_V'),
-    'current': ('/load/current', 'current_A'),
-    'measured_force': ('/daq/measured', 'force_N'),
-    'measured_displacement': ('/daq/measured', 'displacement_m'),
-    'measured_velocity': ('/daq/measured', 'velocity_m_per_s'),
-    'measured_voltage': ('/daq/measured', 'voltage_V'),
-    'measured_current': ('/daq/measured', 'current_A'),
-}
-
-
 def read_frame_topics(path: str | Path, topics: set[str] | None = None) -> dict[str, list[Any]]:
     """Every frame of the bag's frame topics (or of ``topics``), in sequence order.
 
@@ -331,7 +328,7 @@ def read_frame_topics(path: str | Path, topics: set[str] | None = None) -> dict[
     finally:
         reader.close()
     for topic, items in frames.items():
-        if topic == '/stack/law':
+        if topic in TOPICS and not TOPICS[topic].is_frame:  # /stack/law: one latched sample
             continue
         items.sort(key=lambda f: f.sequence)
         for expected, frame in enumerate(items):

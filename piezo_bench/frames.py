@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import array
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +32,7 @@ __all__ = [
     'HEADER_LENGTH',
     'Frame',
     'FrameError',
+    'FrameJoiner',
     'decode',
     'decode_cdr',
     'encode_cdr',
@@ -44,7 +46,7 @@ HEADER_LENGTH = 3
 
 #: Default credit window: how many frames a source may run ahead of its slowest sink. Wide
 #: enough that the 20 ms polls of harvester, DAQ and monitor in a row never hold the source
-#: back; the frame topics keep twice as many (see ``nodes.plumbing.frame_qos``).
+#: back; the frame topics keep twice as many (see ``contract.qos_spec``).
 CREDIT_WINDOW_FRAMES = 256
 
 
@@ -259,3 +261,31 @@ def decode_cdr(raw: bytes | memoryview) -> Frame:
         channels=channels,
         values=values[HEADER_LENGTH:].reshape(len(channels), n_samples),
     )
+
+
+class FrameJoiner:
+    """Collects frames of several topics and hands them over in sequence order, complete.
+
+    ``on_complete(sequence, frames_by_topic)`` is called for 0, 1, 2, ... as soon as every
+    topic has delivered that sequence number, whatever the arrival order.
+    """
+
+    def __init__(self, topics: tuple[str, ...], on_complete: Callable[[int, dict[str, Frame]], None]) -> None:
+        self.topics = topics
+        self._pending: dict[str, dict[int, Frame]] = {t: {} for t in topics}
+        self._on_complete = on_complete
+        self.next_sequence = 0
+
+    def add(self, topic: str, frame: Frame) -> None:
+        if frame.sequence < self.next_sequence:
+            return  # a transient-local replay of a frame already handled
+        self._pending[topic][frame.sequence] = frame
+        while all(self.next_sequence in self._pending[t] for t in self.topics):
+            seq = self.next_sequence
+            frames = {t: self._pending[t].pop(seq) for t in self.topics}
+            self.next_sequence += 1
+            self._on_complete(seq, frames)
+
+    @property
+    def backlog(self) -> int:
+        return max((len(p) for p in self._pending.values()), default=0)

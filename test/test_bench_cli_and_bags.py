@@ -119,10 +119,10 @@ def test_the_main_job_runs_the_nodes_prints_the_report_and_leaves_a_bag(
 
 
 def test_a_recorder_hung_in_its_dds_teardown_is_ended_and_its_bag_stands(
-    ros_env: dict[str, str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    ros_env: dict[str, str], tmp_path: Path
 ) -> None:
-    # the teardown hang is injected: the real one (a middleware lock inversion) is rare
-    monkeypatch.setenv('PIEZO_BENCH_HANG_TEARDOWN', 'recorder')
+    # the teardown hang is injected (test/hang_in_teardown.py): the real one is rare
+    hanging = [sys.executable, str(Path(__file__).with_name('hang_in_teardown.py')), 'piezo_bench.nodes.recorder']
     bag = tmp_path / 'hung'
     config = RunConfig(scenario='road', duration_s=2.0)
     outcome = BenchRunner(
@@ -132,6 +132,7 @@ def test_a_recorder_hung_in_its_dds_teardown_is_ended_and_its_bag_stands(
         domain_id=int(os.environ['ROS_DOMAIN_ID']),
         log_dir=tmp_path / 'logs',
         total_frames=config.total_frames(),
+        programs={'recorder': hanging},
     ).run()
     assert outcome.exit_codes['recorder'] == -signal.SIGALRM
     assert {c for n, c in outcome.exit_codes.items() if n != 'recorder'} == {0}
@@ -248,8 +249,8 @@ def test_the_node_process_scan_sees_a_running_node(ros_env: dict[str, str]) -> N
 
 
 def test_export_and_report_read_the_recorded_run(ros_env: dict[str, str], tmp_path: Path) -> None:
-    from piezo_bench.bench.csvio import read_columns
     from piezo_bench.core import SineExcitation, simulate_utm
+    from piezo_bench.csvio import read_columns
 
     bag = tmp_path / 'utm'
     run = _cli(
@@ -312,8 +313,8 @@ def test_bad_bags_get_a_one_line_error(tmp_path: Path) -> None:
 
 
 def test_a_lab_measurement_imports_into_a_bag_that_report_and_export_read(tmp_path: Path) -> None:
-    from piezo_bench.bench.csvio import read_columns, write_columns
     from piezo_bench.core import SineExcitation, simulate_utm
+    from piezo_bench.csvio import read_columns, write_columns
 
     lab = simulate_utm(SineExcitation(1000.0, 2.0), 3.0).signals  # stands in for a lab recording
     csv = tmp_path / 'lab.csv'
@@ -451,8 +452,8 @@ def test_identify_reads_bags_reports_and_writes_the_transducer_yaml(tmp_path: Pa
 def _bag_of_a_known_stack(path: Path, force_kn: float, f_hz: float, seed: int) -> Path:
     """A 10-cycle UTM sine of a stack that is not the datasheet's, measured with DAQ noise, as a bag."""
     from piezo_bench.bench.result_bag import write_result_bag
-    from piezo_bench.bench.scenario import json_safe
     from piezo_bench.core import DaqParams, HysteresisParams, SineExcitation, TransducerParams, simulate_utm
+    from piezo_bench.jsonio import json_safe
 
     truth = TransducerParams(
         coupling_n_per_v=12.0, hysteresis=HysteresisParams((0.08, 0.25, 0.5), (1.5e-6, 1.0e-6, 2.8e-6))
@@ -534,9 +535,9 @@ FITTED_STACK = """transducer:
 
 
 def test_stack_params_files_round_trip_and_bad_ones_are_named(tmp_path: Path) -> None:
-    from piezo_bench.bench.csvio import InputFileError
     from piezo_bench.bench.stack_params import read_stack_params, transducer_params_yaml
     from piezo_bench.core import HysteresisParams, TransducerParams
+    from piezo_bench.csvio import InputFileError
 
     for params in (
         TransducerParams(coupling_n_per_v=12.0, hysteresis=HysteresisParams((0.1, 0.3), (2e-6, 3e-6))),
@@ -607,3 +608,20 @@ def test_run_with_the_stack_identify_wrote_through_both_engines(ros_env: dict[st
         assert report['config']['stack']['coupling_n_per_v'] == 12.0
         for name in ('P_ele_W', 'P_mec_net_W', 'P_mec_in_W', 'eta_P'):
             assert report['ideal'][name] == pytest.approx(expected['ideal'][name], rel=1e-9), (engine, name)
+
+
+def test_the_cli_gives_back_the_callers_signal_handlers() -> None:
+    """main() installs its own SIGINT and SIGTERM handlers while it runs, and restores the caller's."""
+    from piezo_bench.bench.cli import main
+
+    def mine(_signum: int, _frame: object) -> None:
+        pass
+
+    before = {sig: signal.signal(sig, mine) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        assert main(['run', 'road', '--duration-s', '-1']) == 2
+        assert signal.getsignal(signal.SIGINT) is mine
+        assert signal.getsignal(signal.SIGTERM) is mine
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)

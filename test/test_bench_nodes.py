@@ -158,7 +158,7 @@ def test_a_node_that_stops_itself_mid_run_is_named_with_its_own_words(ros_env: d
     error is the node's own line, not the traceback rclpy logs after it."""
     config = RunConfig(scenario='utm', duration_s=2.0)
     overrides = config.node_overrides()
-    overrides['daq'] = {'daq.sample_rate_hz': 500.0}
+    overrides['daq'] = {'sample_rate_hz': 500.0}
     runner = BenchRunner(
         'utm', overrides, domain_id=int(os.environ['ROS_DOMAIN_ID']), log_dir=tmp_path / 'logs', total_frames=21
     )
@@ -212,3 +212,14 @@ def test_the_transducer_node_loads_what_identify_writes(ros_env: dict[str, str],
     )
     stiffness = float(law.channel('stiffness_n_per_m')[0])
     assert stiffness == pytest.approx(fitted.stiffness_n_per_m + 12.0**2 / 3.0e-6, rel=1e-12)  # k + T^2 / C
+
+
+def test_profile_dir_makes_every_node_write_its_profile(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """The developers' switch is a node parameter the runner passes on (--profile-dir)."""
+    import pstats
+
+    config = RunConfig(scenario='utm', duration_s=1.0)
+    outcome = _runner(config, tmp_path, profile_dir=tmp_path / 'prof').run()
+    assert sorted(p.stem for p in (tmp_path / 'prof').glob('*.prof')) == sorted(outcome.exit_codes)
+    stats = pstats.Stats(str(tmp_path / 'prof' / 'transducer.prof'))
+    assert any(name == '_advance' for (_, _, name) in stats.stats)  # type: ignore[attr-defined]

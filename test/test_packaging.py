@@ -39,11 +39,12 @@ def _declared_nodes() -> list[str]:
 
 
 def test_every_node_module_is_an_executable() -> None:
-    modules = sorted(
-        p.stem
-        for p in (REPO / 'piezo_bench' / 'nodes').glob('*.py')
-        if p.stem not in ('__init__', 'plumbing', 'source')
-    )
+    """A module of ``piezo_bench/nodes`` with a ``main()`` is a node; the others are its parts."""
+
+    def has_main(path: Path) -> bool:
+        return any(isinstance(n, ast.FunctionDef) and n.name == 'main' for n in ast.parse(path.read_text()).body)
+
+    modules = sorted(p.stem for p in (REPO / 'piezo_bench' / 'nodes').glob('*.py') if has_main(p))
     assert sorted(_declared_nodes()) == modules
 
 

@@ -10,12 +10,14 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..bag import BagError
+from ..contract import REPLAYABLE
 from ..core import ParameterError
+from ..csvio import InputFileError, write_columns
+from ..jsonio import json_safe
 from ..share import PackageDataError
-from .csvio import InputFileError, write_columns
 from .runner import SOURCES as SOURCE_OF
 from .runner import BenchError, BenchRunner
-from .scenario import RunConfig, json_safe, report_dict, run_inprocess
+from .scenario import RunConfig, report_dict, run_inprocess
 from .stack_params import read_stack_params, stack_from_dict
 from .tables import format_report
 
@@ -44,6 +46,7 @@ def _add_common_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--domain-id', type=int, default=None, help='ROS domain of the node bench (default: random)')
     parser.add_argument('--timeout-s', type=float, default=10.0, help='a node silent this long fails the run [s]')
     parser.add_argument('--log-dir', type=Path, default=None, help='node logs (default: a temporary folder)')
+    parser.add_argument('--profile-dir', type=Path, default=None, help='every node writes a cProfile of its run here')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -87,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument('--domain-id', type=int, default=None, help='ROS domain of the node bench (default: random)')
     replay.add_argument('--timeout-s', type=float, default=10.0, help='a node silent this long fails the run [s]')
     replay.add_argument('--log-dir', type=Path, default=None, help='node logs (default: a temporary folder)')
+    replay.add_argument('--profile-dir', type=Path, default=None, help='every node writes a cProfile of its run here')
     ident = sub.add_parser('identify', help="fit the stack's parameters to UTM runs (eq. 17)")
     ident.add_argument('bags', type=Path, nargs='+', help='bags with /stack/force and /daq/measured')
     ident.add_argument('--validate', type=Path, nargs='*', default=[], help='held-out bags to check the fit on')
@@ -133,7 +137,6 @@ def _replay_config(stored: dict[str, object], topic: str) -> RunConfig:
 
 def _command_replay(args: argparse.Namespace) -> int:
     from ..bag import read_frame_topics
-    from ..nodes.player import REPLAYABLE
     from .report import stored_report_and_config
 
     topics = args.topics or []
@@ -161,6 +164,7 @@ def _command_replay(args: argparse.Namespace) -> int:
         config_json=json.dumps(json_safe({**config.to_dict(), 'replayed_from': str(args.bag), 'topic': topic})),
         domain_id=args.domain_id,
         log_dir=args.log_dir,
+        profile_dir=args.profile_dir,
         timeout_s=args.timeout_s,
         progress=_progress_bar,
         total_frames=len(frames[topic]),
@@ -278,6 +282,7 @@ def _run_nodes(config: RunConfig, args: argparse.Namespace) -> dict[str, object]
         config_json=json.dumps(json_safe(config.to_dict())),
         domain_id=args.domain_id,
         log_dir=args.log_dir,
+        profile_dir=args.profile_dir,
         timeout_s=args.timeout_s,
         progress=_progress_bar,
         total_frames=config.total_frames(),
@@ -330,24 +335,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     # explicit, so that SIGINT and SIGTERM stop the bench cleanly even when this process
-    # was started with SIGINT ignored (a background job of a script, nohup)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    # was started with SIGINT ignored (a background job of a script, nohup); the caller's
+    # handlers are back when main returns (main is also called as a library function)
+    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        if args.command == 'run':
-            return _command_run(args)
-        if args.command == 'export':
-            return _command_export(args)
-        if args.command == 'report':
-            return _command_report(args)
-        if args.command == 'import':
-            return _command_import(args)
-        if args.command == 'paper':
-            return _command_paper(args)
-        if args.command == 'replay':
-            return _command_replay(args)
-        if args.command == 'identify':
-            return _command_identify(args)
+        return _command(args, parser)
     except (ParameterError, InputFileError, BenchError, BagError, PackageDataError) as exc:
         print(f'piezo-bench: error: {exc}', file=sys.stderr)
         return 2
@@ -357,8 +349,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # output piped into a program that stopped reading
         sys.stderr.close()
         return 0
-    parser.error(f'unknown command {args.command!r}')
-    return 2
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+_COMMANDS = {
+    'run': _command_run,
+    'export': _command_export,
+    'report': _command_report,
+    'import': _command_import,
+    'paper': _command_paper,
+    'replay': _command_replay,
+    'identify': _command_identify,
+}
+
+
+def _command(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    command = _COMMANDS.get(args.command)
+    if command is None:
+        parser.error(f'unknown command {args.command!r}')
+    return command(args)
 
 
 if __name__ == '__main__':

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..bag import BagError, read_frame_topics
-from .csvio import InputFileError
+from ..csvio import InputFileError
 from .stack_params import transducer_params_yaml
 
 __all__ = ['measurement_from_bag', 'run_identify']

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ..bag import SplitBagWriter
+from ..csvio import InputFileError, read_columns
 from ..frames import Frame, encode_cdr
-from .csvio import InputFileError, read_columns
 
 __all__ = ['import_measurement']
 

@@ -10,13 +10,9 @@ SIGINT (the recorder closes its bag) and the runner returns the report.
 
 from __future__ import annotations
 
-import contextlib
-import json
 import os
 import random
 import signal
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -24,12 +20,17 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import TYPE_CHECKING, Any
 
+from ..contract import frame_topics_of
 from ..frames import CREDIT_WINDOW_FRAMES
 from ..share import config_dir, share_file
+from .processes import NodeProcess, node_command
 
-__all__ = ['BenchError', 'BenchRunner', 'NodeProcess', 'node_command']
+if TYPE_CHECKING:  # rclpy loads when a run starts, not with the CLI
+    from .graph import BenchGraph
+
+__all__ = ['PIPELINES', 'SOURCES', 'BenchError', 'BenchRunner', 'RunOutcome']
 
 #: Nodes of each scenario, upstream first (the order names the culprit of a stall).
 PIPELINES: dict[str, tuple[str, ...]] = {
@@ -37,123 +38,10 @@ PIPELINES: dict[str, tuple[str, ...]] = {
     'utm': ('utm', 'transducer', 'harvester', 'daq', 'efficiency_monitor'),
 }
 SOURCES = {'road': 'road_generator', 'utm': 'utm'}
-#: Frame topics each scenario produces (the recorder's credit waits for all of them).
-FRAME_TOPICS: dict[str, tuple[str, ...]] = {
-    'road': (
-        '/road/height',
-        '/stack/force',
-        '/car/state',
-        '/stack/motion',
-        '/stack/voltage',
-        '/stack/energy',
-        '/load/current',
-        '/daq/measured',
-    ),
-    'utm': ('/stack/force', '/stack/motion', '/stack/voltage', '/stack/energy', '/load/current', '/daq/measured'),
-}
 
 
 class BenchError(RuntimeError):
     """The run failed: a node died or stalled, or never became ready. The message names it."""
-
-
-def _param_text(value: Any) -> str:
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, (list, tuple)):
-        return '[' + ','.join(_param_text(v) for v in value) + ']'
-    if isinstance(value, str):
-        return value if value else "''"
-    return str(value)
-
-
-def node_command(name: str, params_file: Path | None, overrides: dict[str, Any]) -> list[str]:
-    """How a node is started here: this interpreter, the node module, its ROS arguments."""
-    cmd = [sys.executable, '-m', f'piezo_bench.nodes.{name}', '--ros-args']
-    if params_file is not None:
-        cmd += ['--params-file', str(params_file)]
-    for key, value in overrides.items():
-        cmd += ['-p', f'{key}:={_param_text(value)}']
-    return cmd
-
-
-@dataclass
-class NodeProcess:
-    """One started node: its process and its log file."""
-
-    name: str
-    command: list[str]
-    log_path: Path
-    process: subprocess.Popen[bytes] | None = None
-    _log: IO[bytes] | None = field(default=None, repr=False)
-    _interrupted: bool = field(default=False, repr=False)
-
-    def start(self, env: dict[str, str]) -> None:
-        self._log = self.log_path.open('wb')
-        self.process = subprocess.Popen(
-            self.command, env=env, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
-        )
-
-    @property
-    def pid(self) -> int:
-        assert self.process is not None
-        return self.process.pid
-
-    def exit_code(self) -> int | None:
-        return None if self.process is None else self.process.poll()
-
-    def cpu_seconds(self) -> float | None:
-        """User plus system CPU time the node has used so far (from /proc; ``None`` without it)."""
-        if self.process is None:
-            return None
-        try:
-            fields = Path(f'/proc/{self.pid}/stat').read_text().rsplit(')', 1)[1].split()
-        except (OSError, IndexError):
-            return None
-        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-
-    def log_tail(self, lines: int = 6) -> str:
-        """What the node said of its end: its own ``NAME: error: ...`` line if it wrote one
-        (a node that stops itself does, and rclpy then logs the exception's traceback after
-        it), else the last ``lines`` lines of its log."""
-        try:
-            text = self.log_path.read_text(errors='replace').strip().splitlines()
-        except OSError:
-            return ''
-        useful = [line for line in text if 'RTPS_TRANSPORT_SHM' not in line]
-        own_words = [line for line in useful if ': error: ' in line]
-        return own_words[-1] if own_words else '\n'.join(useful[-lines:])
-
-    def interrupt(self) -> None:
-        """Send SIGINT once (the node shuts down cleanly)."""
-        if self.process is not None and self.process.poll() is None and not self._interrupted:
-            self._interrupted = True
-            with contextlib.suppress(ProcessLookupError):
-                self.process.send_signal(signal.SIGINT)
-
-    def stop(self, grace_s: float = 10.0) -> int | None:
-        """SIGINT (once), then SIGTERM, then SIGKILL: only this process, by its PID."""
-        if self.process is None:
-            return None
-        for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-            if self.process.poll() is not None:
-                break
-            if sig == signal.SIGINT:
-                self.interrupt()
-            else:
-                try:
-                    self.process.send_signal(sig)
-                except ProcessLookupError:
-                    break
-            try:
-                self.process.wait(timeout=wait)
-            except subprocess.TimeoutExpired:
-                continue
-        if self._log is not None:
-            self._log.close()
-        return self.process.poll()
 
 
 @dataclass
@@ -187,6 +75,8 @@ class BenchRunner:
         progress: Callable[[float], None] | None = None,
         total_frames: int = 0,
         source: str | None = None,
+        programs: dict[str, list[str]] | None = None,
+        profile_dir: Path | None = None,
     ) -> None:
         if scenario not in PIPELINES:
             msg = f'unknown scenario {scenario!r}'
@@ -204,6 +94,8 @@ class BenchRunner:
         self.window = window
         self.progress = progress
         self.total_frames = total_frames
+        self.programs = programs or {}  # a node started by another program than its module (a test's)
+        self.profile_dir = profile_dir  # every node writes a cProfile of its run here
         self.nodes: list[NodeProcess] = []
         self.started_at: float | None = None  # when the source got the go signal
         self._stop_signal: int | None = None
@@ -222,7 +114,6 @@ class BenchRunner:
         env.setdefault('ROS_LOG_DIR', str(self.log_dir / 'ros'))
         env.setdefault('HOME', str(self.log_dir))
         env['PYTHONUNBUFFERED'] = '1'
-        env['PIEZO_BENCH_FAST_EXIT'] = '1'  # nodes skip interpreter finalization once closed
         env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
         profile = config_dir() / 'fastdds_bench.xml'
         if profile.is_file():
@@ -234,7 +125,10 @@ class BenchRunner:
         sinks = ['efficiency_monitor'] + (['recorder'] if self.bag is not None else [])
         out = []
         for name in self._node_list():
-            params: dict[str, Any] = {'use_sim_time': True, 'window': self.window}
+            # fast_exit: a node skips the interpreter's finalization once everything is closed
+            params: dict[str, Any] = {'use_sim_time': True, 'window': self.window, 'fast_exit': True}
+            if self.profile_dir is not None:
+                params['profile_dir'] = str(self.profile_dir.resolve())
             if name == self.source:
                 params['sinks'] = sinks
             if name == 'quarter_car':
@@ -245,11 +139,12 @@ class BenchRunner:
                     {
                         'bag_path': str(self.bag),
                         'storage': self.bag_storage,
-                        'credit_topics': list(FRAME_TOPICS[self.scenario]),
+                        'credit_topics': list(frame_topics_of(PIPELINES[self.scenario])),
                     }
                 )
             params.update(self.overrides.get(name, {}))
-            out.append(NodeProcess(name, node_command(name, params_file, params), self.log_dir / f'{name}.log'))
+            command = node_command(name, params_file, params, self.programs.get(name))
+            out.append(NodeProcess(name, command, self.log_dir / f'{name}.log'))
         return out
 
     # ---------------------------------------------------------------------------------------
@@ -282,21 +177,29 @@ class BenchRunner:
         if self._stop_signal is not None:
             raise KeyboardInterrupt
 
-    def _spin(self, monitor: _GraphMonitor) -> None:
+    def _spin(self, monitor: BenchGraph) -> None:
         monitor.spin(0.05)
         self._check_stop()
 
     def _run(self) -> RunOutcome:
         started = time.monotonic()
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        if self.profile_dir is not None:
+            try:
+                self.profile_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                msg = f'profile folder {self.profile_dir}: {exc.strerror or exc}'
+                raise BenchError(msg) from None
         env = self._environment()
         self.nodes = self._commands()
-        monitor: _GraphMonitor | None = None
+        monitor: BenchGraph | None = None
         try:
             for node in self.nodes:
                 node.start(env)
                 self._check_stop()
-            monitor = _GraphMonitor(self.domain_id, self.config_json, env.get('FASTRTPS_DEFAULT_PROFILES_FILE'))
+            from .graph import BenchGraph
+
+            monitor = BenchGraph(self.domain_id, self.config_json, env)
             self._wait_ready(monitor, started)
             cpu_at_go = {node.name: node.cpu_seconds() for node in self.nodes}
             go = time.monotonic()
@@ -348,7 +251,7 @@ class BenchRunner:
                 msg = f'node {node.name} (pid {node.pid}) exited with status {code}' + (f':\n{tail}' if tail else '')
                 raise BenchError(msg)
 
-    def _wait_ready(self, monitor: _GraphMonitor, started: float) -> None:
+    def _wait_ready(self, monitor: BenchGraph, started: float) -> None:
         names = [n.name for n in self.nodes]
         while True:
             self._spin(monitor)
@@ -360,7 +263,7 @@ class BenchRunner:
                 msg = f'nodes not ready after {self.startup_timeout_s:.0f} s: {", ".join(missing)}'
                 raise BenchError(msg)
 
-    def _watch(self, monitor: _GraphMonitor) -> dict[str, Any]:
+    def _watch(self, monitor: BenchGraph) -> dict[str, Any]:
         names = [n.name for n in self.nodes]
         last_change = time.monotonic()
         last_seen: dict[str, int] = {}
@@ -387,7 +290,7 @@ class BenchRunner:
             self.progress(1.0)
         return monitor.report
 
-    def _wait_recorder(self, monitor: _GraphMonitor) -> None:
+    def _wait_recorder(self, monitor: BenchGraph) -> None:
         if self.bag is None or not self.total_frames:
             return
         deadline = time.monotonic() + self.timeout_s
@@ -410,63 +313,3 @@ class BenchRunner:
 
 def _difference(end: float | None, start: float | None) -> float | None:
     return None if end is None or start is None else end - start
-
-
-class _GraphMonitor:
-    """The runner's own ROS node: heartbeats (liveness, last frame per node), the go signal,
-    the final report. It does not read the per-frame credits: every message it takes costs."""
-
-    def __init__(self, domain_id: int, config_json: str, fastdds_profile: str | None) -> None:
-        import rclpy
-        from diagnostic_msgs.msg import KeyValue
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-        from rclpy.signals import SignalHandlerOptions
-        from std_msgs.msg import Bool, String
-
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        if fastdds_profile:
-            os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', fastdds_profile)
-        self._rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('piezo_bench_runner', context=self.context)
-        latched = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST,
-            depth=1,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
-        events = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE)
-        self.ready: dict[str, bool] = {}
-        self.sequence: dict[str, int] = {}
-        self.report: dict[str, Any] | None = None
-        self.node.create_subscription(KeyValue, '/bench/heartbeat', self._on_heartbeat, events)
-        self.node.create_subscription(String, '/efficiency/report', self._on_report, latched)
-        self._start_pub = self.node.create_publisher(Bool, '/bench/start', latched)
-        self._config_pub = self.node.create_publisher(String, '/bench/config', latched)
-        self._config_pub.publish(String(data=config_json))
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._bool = Bool
-
-    def _on_heartbeat(self, msg: Any) -> None:
-        ready, _, seq = msg.value.partition(' ')
-        self.ready[msg.key] = ready == '1'
-        with contextlib.suppress(ValueError):
-            self.sequence[msg.key] = max(self.sequence.get(msg.key, -1), int(seq))
-
-    def _on_report(self, msg: Any) -> None:
-        self.report = json.loads(msg.data)
-
-    def start(self) -> None:
-        self._start_pub.publish(self._bool(data=True))
-
-    def spin(self, timeout_s: float) -> None:
-        self.executor.spin_once(timeout_sec=timeout_s)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)

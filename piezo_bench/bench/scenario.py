@@ -8,8 +8,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from ..core.errors import ParameterError
 from ..core.params import DaqParams, LoadParams, RoadParams, TransducerParams
 from ..core.utm import Excitation, ProfileExcitation, SineExcitation, StepExcitation
@@ -17,7 +15,7 @@ from ..core.utm import Excitation, ProfileExcitation, SineExcitation, StepExcita
 if TYPE_CHECKING:  # the engines load numba and scipy: only when a run needs them
     from ..core.engine import SimulationResult
     from ..core.road import ProfileRoad
-from .csvio import read_columns
+from ..csvio import read_columns
 from .stack_params import stack_overrides
 
 __all__ = ['RunConfig', 'report_dict', 'run_inprocess']
@@ -166,7 +164,6 @@ class RunConfig:
                     'road.road_class': self.road_class,
                     'road.speed_m_per_s': self.speed_kmh / 3.6,
                     'road.seed': self.seed,
-                    'road.sample_rate_hz': self.sample_rate_hz,
                     'profile_file': str(Path(self.road_profile).resolve()) if self.road_profile else '',
                 }
             )
@@ -226,16 +223,3 @@ def report_dict(config: RunConfig, engine: str, report: dict[str, Any], wall_tim
         'energy_balance': report['energy_balance'],
         'config': config.to_dict(),
     }
-
-
-def json_safe(value: Any) -> Any:
-    """Replace non-finite floats by ``None`` so the JSON is standard."""
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, Path):
-        return str(value)
-    return value

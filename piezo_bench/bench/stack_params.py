@@ -10,7 +10,7 @@ import yaml
 
 from ..core.errors import ParameterError
 from ..core.params import HysteresisParams, TransducerParams
-from .csvio import InputFileError
+from ..csvio import InputFileError
 
 __all__ = ['read_stack_params', 'stack_from_dict', 'stack_overrides', 'transducer_params_yaml']
 
@@ -19,17 +19,16 @@ _HYSTERESIS = ('enabled', 'thresholds_v', 'slopes_f')
 
 
 def transducer_params_yaml(params: TransducerParams) -> str:
-    """The transducer node's parameters file for ``params``."""
+    """The transducer node's parameters file for ``params`` (floats exact: PyYAML writes their repr)."""
     hyst = params.hysteresis
-    lines = ['transducer:', '  ros__parameters:', '    stack:']
-    lines += [f'      {name}: {float(getattr(params, name))!r}' for name in _SCALARS]
-    lines += [
-        '      hysteresis:',
-        f'        enabled: {"true" if hyst.n_operators else "false"}',
-        f'        thresholds_v: [{", ".join(repr(float(v)) for v in hyst.thresholds_v)}]',
-        f'        slopes_f: [{", ".join(repr(float(v)) for v in hyst.slopes_f)}]',
-    ]
-    return '\n'.join(lines) + '\n'
+    stack: dict[str, Any] = {name: float(getattr(params, name)) for name in _SCALARS}
+    stack['hysteresis'] = {
+        'enabled': bool(hyst.n_operators),
+        'thresholds_v': [float(v) for v in hyst.thresholds_v],
+        'slopes_f': [float(v) for v in hyst.slopes_f],
+    }
+    document = {'transducer': {'ros__parameters': {'stack': stack}}}
+    return yaml.safe_dump(document, sort_keys=False, default_flow_style=None)
 
 
 def read_stack_params(path: str | Path) -> TransducerParams:

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..contract import inputs_of
 from ..core import DaqParams, MeasurementChain
-from ..frames import Frame
-from .plumbing import BenchNode, FrameJoiner, declare_dataclass, run_node
+from ..frames import Frame, FrameJoiner
+from .bench_node import BenchNode
+from .lifecycle import run_node
+from .parameters import declare_dataclass
 
 __all__ = ['DaqNode', 'main']
 
-INPUTS = ('/stack/force', '/stack/motion', '/stack/voltage', '/load/current')
+INPUTS = inputs_of('daq')
 
 
 class DaqNode(BenchNode):
@@ -18,7 +21,9 @@ class DaqNode(BenchNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('daq', **kwargs)
-        self.params: DaqParams = declare_dataclass(self, DaqParams, 'daq.', {'adc_bits': (2, 32)})
+        self.params: DaqParams = declare_dataclass(
+            self, DaqParams, 'daq.', {'adc_bits': (2, 32)}, given={'sample_rate_hz': self.sample_rate_hz}
+        )
         self.chain = MeasurementChain(self.params)
         self.measured_pub = self.frame_publisher('/daq/measured')
         self.joiner = FrameJoiner(INPUTS, self._on_frames)

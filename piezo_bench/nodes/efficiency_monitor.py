@@ -15,14 +15,18 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import String, UInt64
 
-from ..bench.scenario import json_safe
+from ..contract import TOPICS
 from ..core.efficiency import IdealSignals, MeasuredSignals, efficiency_report
-from ..frames import Frame
-from .plumbing import BenchNode, FrameJoiner, latched_qos, run_node
+from ..frames import Frame, FrameJoiner
+from ..jsonio import json_safe
+from .bench_node import BenchNode
+from .lifecycle import run_node
+from .qos import topic_qos
 
 __all__ = ['EfficiencyMonitorNode', 'main']
 
-IDEAL_CHANNELS = ('mechanical_J', 'electrical_J', 'damping_J', 'hysteresis_J', 'stored_J', 'p_mec_W')
+IDEAL_CHANNELS = TOPICS['/stack/energy'].channel_names
+#: what the lab's power figures need of /daq/measured (MODEL.md section 5)
 MEASURED_CHANNELS = ('force_N', 'velocity_m_per_s', 'voltage_V', 'current_A')
 
 
@@ -46,9 +50,9 @@ class EfficiencyMonitorNode(BenchNode):
         self._total_frames: int | None = None
         self._report_sent = False
         self.enable_credits()
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/efficiency', 10)
-        self.report_pub = self.create_publisher(String, '/efficiency/report', latched_qos())
-        self.create_subscription(UInt64, '/bench/end', self._on_end, latched_qos())
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/efficiency', topic_qos('/efficiency'))
+        self.report_pub = self.create_publisher(String, '/efficiency/report', topic_qos('/efficiency/report'))
+        self.create_subscription(UInt64, '/bench/end', self._on_end, topic_qos('/bench/end'))
         self._sums = np.zeros(3)  # ideal E_mec net, E_mec in, E_ele so far
         self._samples = 0
         self._t_last = 0.0

@@ -8,7 +8,10 @@ from std_msgs.msg import Float64
 
 from ..core import LoadParams, ResistiveLoad
 from ..frames import Frame
-from .plumbing import BenchNode, declare_dataclass, latched_qos, run_node
+from .bench_node import BenchNode
+from .lifecycle import run_node
+from .parameters import declare_dataclass
+from .qos import topic_qos
 
 __all__ = ['HarvesterNode', 'main']
 
@@ -17,9 +20,8 @@ class HarvesterNode(BenchNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('harvester', **kwargs)
         self.params: LoadParams = declare_dataclass(self, LoadParams, 'load.')
-        self.sample_rate_hz = float(self._declare('sample_rate_hz', 1000.0, 'sample rate [Hz]', (1.0, 1e6)))
         self.load = ResistiveLoad(self.params, 1.0 / self.sample_rate_hz)
-        law = self.create_publisher(Float64, '/load/law', latched_qos())
+        law = self.create_publisher(Float64, '/load/law', topic_qos('/load/law'))
         law.publish(Float64(data=self.load.conductance_s))
         self._law_pub = law
         self.current_pub = self.frame_publisher('/load/current')

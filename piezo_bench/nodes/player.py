@@ -11,14 +11,13 @@ from __future__ import annotations
 from typing import Any
 
 from ..bag import BagError, read_frame_topics
+from ..contract import REPLAYABLE
 from ..frames import Frame
-from .plumbing import NodeStartupError, run_node
+from .lifecycle import run_node
+from .parameters import NodeStartupError
 from .source import FrameSource
 
-__all__ = ['REPLAYABLE', 'PlayerNode', 'main']
-
-#: The source topics a bench can be driven from.
-REPLAYABLE = ('/road/height', '/stack/force')
+__all__ = ['PlayerNode', 'main']
 
 
 class PlayerNode(FrameSource):

@@ -17,7 +17,10 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core import QuarterCarParams, QuarterCarPlant, StackLaw, warm_up_kernels
 from ..frames import Frame, decode
-from .plumbing import BenchNode, declare_dataclass, latched_qos, run_node
+from .bench_node import BenchNode
+from .lifecycle import run_node
+from .parameters import declare_dataclass
+from .qos import topic_qos
 
 __all__ = ['QuarterCarNode', 'main']
 
@@ -26,7 +29,6 @@ class QuarterCarNode(BenchNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('quarter_car', **kwargs)
         self.params: QuarterCarParams = declare_dataclass(self, QuarterCarParams, 'car.')
-        self.sample_rate_hz = float(self._declare('sample_rate_hz', 1000.0, 'sample rate [Hz]', (1.0, 1e6)))
         self.lag = int(self._declare('residual_lag_frames', 2, 'frames the residual force arrives late', (1, 100)))
         # only a recorder reads the car's state; the runner turns it off when nothing records.
         # Not "when a reader is matched": a reader matched late gets the frames from the
@@ -41,7 +43,7 @@ class QuarterCarNode(BenchNode):
         # the road is taken when a motion frame comes (the source runs ahead), not on its own
         self.subscribe_frames('/road/height', self._on_road, polled=True)
         self.subscribe_frames('/stack/motion', self._on_motion)
-        self.create_subscription(Float64MultiArray, '/stack/law', self._on_law, latched_qos())
+        self.create_subscription(Float64MultiArray, '/stack/law', self._on_law, topic_qos('/stack/law'))
         warm_up_kernels()  # numba's cache load belongs to start-up, not to the first frame
 
     def _on_law(self, msg: Float64MultiArray) -> None:

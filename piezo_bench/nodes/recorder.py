@@ -9,44 +9,41 @@ readable; SIGINT, SIGTERM or an error in this node close the bag cleanly.
 
 from __future__ import annotations
 
+import importlib
 import json
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, KeyValue
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Bool, Float64, Float64MultiArray, String, UInt64
+from std_msgs.msg import String, UInt64
 
 from .. import __version__
 from ..bag import BagError, SplitBagWriter
+from ..contract import DEFAULT_RECORDED, FRAME_TOPICS, TOPICS, QosSpec, qos_spec
 from ..frames import FrameError, frame_header
-from .plumbing import FRAME_TOPICS, TOPICS, BenchNode, NodeStartupError, event_qos, frame_qos, latched_qos, run_node
+from .bench_node import BenchNode
+from .lifecycle import run_node
+from .parameters import NodeStartupError
+from .qos import qos_profile
 
 __all__ = ['RecorderNode', 'main']
 
-_TYPES = {
-    'std_msgs/msg/Float64MultiArray': Float64MultiArray,
-    'std_msgs/msg/Float64': Float64,
-    'std_msgs/msg/String': String,
-    'std_msgs/msg/Bool': Bool,
-    'std_msgs/msg/UInt64': UInt64,
-    'diagnostic_msgs/msg/DiagnosticArray': DiagnosticArray,
-    'diagnostic_msgs/msg/KeyValue': KeyValue,
-    'rosgraph_msgs/msg/Clock': Clock,
-}
-_LATCHED = ('/load/law', '/stack/law', '/efficiency/report', '/bench/config', '/bench/start', '/bench/end')
-_EVENTS = ('/bench/credit', '/bench/heartbeat')
-_ZERO = QosTime(sec=0, nsec=0)
 _INFINITE = QosTime(sec=2147483647, nsec=4294967295)
 
 
-def _bag_qos(depth: int, reliable: bool, transient_local: bool) -> list[Qos]:
+def _message_class(msg_type: str) -> Any:
+    """The rclpy message class of ``pkg/msg/Name``."""
+    package, _, name = msg_type.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+def _bag_qos(spec: QosSpec) -> list[Qos]:
+    """The offered QoS the bag's metadata says for a topic: the contract's, in rosbags' terms."""
     return [
         Qos(
             history=QosHistory.KEEP_LAST,
-            depth=depth,
-            reliability=QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
-            durability=QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+            depth=spec.depth,
+            reliability=QosReliability.RELIABLE if spec.reliable else QosReliability.BEST_EFFORT,
+            durability=QosDurability.TRANSIENT_LOCAL if spec.transient_local else QosDurability.VOLATILE,
             deadline=_INFINITE,
             lifespan=_INFINITE,
             liveliness=QosLiveliness.AUTOMATIC,
@@ -64,8 +61,7 @@ class RecorderNode(BenchNode):
         self.split_frames = int(
             self._declare('split_frames', 100, 'frames per split file (bounds a crash loss)', (1, 10**6))
         )
-        default_topics = [t for t in TOPICS if t not in _EVENTS]  # the runner's plumbing is left out
-        topics = [str(t) for t in self._declare('topics', default_topics, 'topics to record')]
+        topics = [str(t) for t in self._declare('topics', list(DEFAULT_RECORDED), 'topics to record')]
         credit = [str(t) for t in self._declare('credit_topics', list(FRAME_TOPICS), 'frame topics a frame needs')]
         if not bag_path:
             raise NodeStartupError('parameter bag_path is required')
@@ -87,21 +83,14 @@ class RecorderNode(BenchNode):
         self._report_recorded = False
         self.enable_credits()
         for topic in topics:
-            msgtype = TOPICS[topic][0]
-            if topic in FRAME_TOPICS:
-                qos, bag_qos = frame_qos(self.window), _bag_qos(max(2 * self.window, 8), True, True)
-            elif topic in _LATCHED:
-                qos, bag_qos = latched_qos(), _bag_qos(1, True, True)
-            elif topic in _EVENTS:
-                qos, bag_qos = event_qos(), _bag_qos(64, True, False)
-            else:
-                qos, bag_qos = 10, _bag_qos(10, True, False)
-            self.bag.add_topic(topic, msgtype, bag_qos)
+            spec = TOPICS[topic]
+            self.bag.add_topic(topic, spec.msg_type, _bag_qos(qos_spec(spec.qos, self.window)))
             callback = self._frame_callback(topic) if topic in self.credit_topics else self._other_callback(topic)
             # frames are taken a poll period's worth at a time; any other message takes the
             # waiting frames first, so that it goes into the bag after them, as it was sent
             polled = topic in self.credit_topics
-            sub = self.subscribe_serialized(_TYPES[msgtype], topic, callback, qos, polled=polled)
+            qos = qos_profile(spec.qos, self.window)
+            sub = self.subscribe_serialized(_message_class(spec.msg_type), topic, callback, qos, polled=polled)
             if polled:
                 self._inputs.append(sub)
 

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..bench.csvio import InputFileError, read_columns
 from ..core import ParameterError, ProfileRoad, RoadGenerator, RoadParams
+from ..csvio import InputFileError, read_columns
 from ..frames import Frame
-from .plumbing import NodeStartupError, declare_dataclass, run_node
+from .lifecycle import run_node
+from .parameters import NodeStartupError, declare_dataclass
 from .source import FrameSource
 
 __all__ = ['RoadGeneratorNode', 'main']
@@ -18,10 +19,9 @@ class RoadGeneratorNode(FrameSource):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('road_generator', **kwargs)
-        params: RoadParams = declare_dataclass(self, RoadParams, 'road.', {'waviness': (0.5, 4.0)})
-        if abs(params.sample_rate_hz - self.sample_rate_hz) > 1e-9:
-            msg = f'road.sample_rate_hz ({params.sample_rate_hz}) must equal sample_rate_hz ({self.sample_rate_hz})'
-            raise NodeStartupError(msg)
+        params: RoadParams = declare_dataclass(
+            self, RoadParams, 'road.', {'waviness': (0.5, 4.0)}, given={'sample_rate_hz': self.sample_rate_hz}
+        )
         profile_file = str(self._declare('profile_file', '', 'CSV with time_s, road_height_m ("" = ISO noise)'))
         self.source: RoadGenerator | ProfileRoad
         if profile_file:

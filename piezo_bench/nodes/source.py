@@ -22,7 +22,9 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, UInt64
 
 from ..frames import Frame
-from .plumbing import BenchNode, NodeStartupError, event_qos, latched_qos
+from .bench_node import BenchNode
+from .parameters import NodeStartupError
+from .qos import topic_qos
 
 __all__ = ['FrameSource']
 
@@ -35,7 +37,6 @@ class FrameSource(BenchNode):
     def __init__(self, node_name: str, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self.frame_size = int(self._declare('frame_size', 100, 'samples per frame', (1, 100000)))
-        self.sample_rate_hz = float(self._declare('sample_rate_hz', 1000.0, 'sample rate [Hz]', (1.0, 1e6)))
         self.duration_s = float(self._declare('duration_s', 60.0, 'length of the run [s]', (1e-3, 1e7)))
         self.real_time = bool(self._declare('real_time', False, 'pace frames to the wall clock'))
         self.autostart = bool(self._declare('autostart', False, 'start without the runner once inputs match'))
@@ -56,10 +57,10 @@ class FrameSource(BenchNode):
         self._started = False
         self._end_sent = False
         self._start_wall = 0.0
-        self._clock_pub = self.create_publisher(Clock, '/clock', 10)
-        self._end_pub = self.create_publisher(UInt64, '/bench/end', latched_qos())
-        self.create_subscription(Bool, '/bench/start', self._on_start, latched_qos())
-        self.create_subscription(KeyValue, '/bench/credit', self._on_credit, event_qos())
+        self._clock_pub = self.create_publisher(Clock, '/clock', topic_qos('/clock'))
+        self._end_pub = self.create_publisher(UInt64, '/bench/end', topic_qos('/bench/end'))
+        self.create_subscription(Bool, '/bench/start', self._on_start, topic_qos('/bench/start'))
+        self.create_subscription(KeyValue, '/bench/credit', self._on_credit, topic_qos('/bench/credit'))
         self._pace_timer: Any = None
         if self.autostart:
             self._auto_timer = self.create_timer(0.05, self._try_autostart, clock=self._wall_clock)

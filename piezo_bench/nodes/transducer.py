@@ -26,7 +26,10 @@ from ..core import (
 )
 from ..core.quarter_car import residual_force
 from ..frames import Frame, encode_into
-from .plumbing import BenchNode, declare_dataclass, latched_qos, run_node
+from .bench_node import BenchNode
+from .lifecycle import run_node
+from .parameters import declare_dataclass
+from .qos import topic_qos
 
 __all__ = ['TransducerNode', 'main']
 
@@ -41,7 +44,6 @@ class TransducerNode(BenchNode):
         if not bool(self._declare('stack.hysteresis.enabled', True, 'use the play-operator element')):
             params = TransducerParams(**{**params.__dict__, 'hysteresis': HysteresisParams.disabled()})
         self.params = params
-        self.sample_rate_hz = float(self._declare('sample_rate_hz', 1000.0, 'sample rate [Hz]', (1.0, 1e6)))
         self.substeps = int(self._declare('substeps', 1, 'exact sub-steps per sample', (1, 1000)))
         self.check_load_current = bool(
             self._declare('check_load_current', True, "check the harvester's current against G v_p every frame")
@@ -55,7 +57,7 @@ class TransducerNode(BenchNode):
         self.voltage_pub = self.frame_publisher('/stack/voltage')
         self.energy_pub = self.frame_publisher('/stack/energy')
         law = StackLaw.of(self.params)
-        self._law_pub = self.create_publisher(Float64MultiArray, '/stack/law', latched_qos())
+        self._law_pub = self.create_publisher(Float64MultiArray, '/stack/law', topic_qos('/stack/law'))
         self._law_pub.publish(
             encode_into(
                 Float64MultiArray(),
@@ -70,7 +72,7 @@ class TransducerNode(BenchNode):
                 MultiArrayDimension,
             )
         )
-        self.create_subscription(Float64, '/load/law', self._on_law, latched_qos())
+        self.create_subscription(Float64, '/load/law', self._on_law, topic_qos('/load/law'))
         self.subscribe_frames('/stack/force', self._on_force)
         if self.check_load_current:
             self.subscribe_frames('/load/current', self._on_current, polled=True)  # a check: nothing waits on it

@@ -6,11 +6,12 @@ from typing import Any
 
 import numpy as np
 
-from ..bench.csvio import InputFileError, read_columns
 from ..core import ParameterError, ProfileExcitation, SineExcitation, StepExcitation
 from ..core.utm import Excitation
+from ..csvio import InputFileError, read_columns
 from ..frames import Frame
-from .plumbing import NodeStartupError, run_node
+from .lifecycle import run_node
+from .parameters import NodeStartupError
 from .source import FrameSource
 
 __all__ = ['UtmNode', 'main']

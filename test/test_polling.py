@@ -33,7 +33,7 @@ def test_polled_frames_wait_for_take_polled_and_come_in_order(context: Any) -> N
     from rclpy.parameter import Parameter
 
     from piezo_bench.frames import Frame
-    from piezo_bench.nodes.plumbing import BenchNode
+    from piezo_bench.nodes.bench_node import BenchNode
 
     class Reader(BenchNode):
         def __init__(self) -> None:
@@ -74,7 +74,7 @@ def test_polled_frames_wait_for_take_polled_and_come_in_order(context: Any) -> N
         executor.shutdown()
         reader.destroy_node()  # destroys the polled subscription too
         writer.destroy_node()
-    assert reader._polled == []
+    assert len(reader._polled) == 0
 
 
 def test_the_transducer_stops_a_load_that_breaks_its_announced_law(
@@ -85,7 +85,8 @@ def test_the_transducer_stops_a_load_that_breaks_its_announced_law(
     from std_msgs.msg import Float64
 
     from piezo_bench.frames import Frame
-    from piezo_bench.nodes.plumbing import BenchNode, latched_qos
+    from piezo_bench.nodes.bench_node import BenchNode
+    from piezo_bench.nodes.qos import latched_qos
     from piezo_bench.nodes.transducer import TransducerNode
 
     class WrongLoad(BenchNode):
@@ -118,3 +119,53 @@ def test_the_transducer_stops_a_load_that_breaks_its_announced_law(
         executor.shutdown()
         transducer.destroy_node()
         load.destroy_node()
+
+
+def test_this_rclpy_has_what_polled_inputs_use(context: Any) -> None:
+    """Fails on an rclpy upgrade that moves the internals `PolledSubscriptions` relies on:
+    the nodes would fall back to the slower public API (see nodes/polling.py)."""
+    import rclpy
+
+    from piezo_bench.nodes.polling import PolledSubscriptions, private_api_available
+
+    node = rclpy.create_node('probe', context=context)
+    try:
+        assert private_api_available(node)
+        assert PolledSubscriptions(node).private_api
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize('private_api', [True, False])
+def test_both_ways_of_polling_take_every_message_in_order_and_only_when_asked(context: Any, private_api: bool) -> None:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Float64
+
+    from piezo_bench.nodes.polling import PolledSubscriptions
+    from piezo_bench.nodes.qos import frame_qos
+
+    reader = rclpy.create_node('polled_reader', context=context)
+    writer = rclpy.create_node('polled_writer', context=context)
+    polled = PolledSubscriptions(reader, private_api=private_api)
+    got: list[bytes] = []
+    polled.add(Float64, '/t/both', got.append, frame_qos(8))
+    pub = writer.create_publisher(Float64, '/t/both', frame_qos(8))
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(reader)
+    try:
+        _spin_until(executor, lambda: pub.get_subscription_count() > 0)
+        for k in range(5):
+            pub.publish(Float64(data=float(k)))
+        _spin_until(executor, lambda: False, timeout_s=0.5)
+        assert got == []  # nothing before take_all, either way
+        polled.take_all()
+        from rclpy.serialization import deserialize_message
+
+        assert [deserialize_message(raw, Float64).data for raw in got] == [0.0, 1.0, 2.0, 3.0, 4.0]
+    finally:
+        executor.shutdown()
+        polled.destroy()
+        reader.destroy_node()
+        writer.destroy_node()
+    assert len(polled) == 0

@@ -1,0 +1,120 @@
+"""The node processes of a bench run: how a node is started, watched and stopped.
+
+`node_command` says how a node starts here (this interpreter, the node module, its ROS
+arguments); `NodeProcess` is one started node with its log file, its CPU time from
+``/proc`` and a stop that escalates SIGINT, SIGTERM, SIGKILL, to its own PID only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+__all__ = ['NodeProcess', 'node_command']
+
+
+def _param_text(value: Any) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(_param_text(v) for v in value) + ']'
+    if isinstance(value, str):
+        return value if value else "''"
+    return str(value)
+
+
+def node_command(
+    name: str, params_file: Path | None, overrides: dict[str, Any], program: list[str] | None = None
+) -> list[str]:
+    """How a node is started here: this interpreter, the node module (or ``program``), its ROS arguments."""
+    cmd = [*(program or [sys.executable, '-m', f'piezo_bench.nodes.{name}']), '--ros-args']
+    if params_file is not None:
+        cmd += ['--params-file', str(params_file)]
+    for key, value in overrides.items():
+        cmd += ['-p', f'{key}:={_param_text(value)}']
+    return cmd
+
+
+@dataclass
+class NodeProcess:
+    """One started node: its process and its log file."""
+
+    name: str
+    command: list[str]
+    log_path: Path
+    process: subprocess.Popen[bytes] | None = None
+    _log: IO[bytes] | None = field(default=None, repr=False)
+    _interrupted: bool = field(default=False, repr=False)
+
+    def start(self, env: dict[str, str]) -> None:
+        self._log = self.log_path.open('wb')
+        self.process = subprocess.Popen(
+            self.command, env=env, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+        )
+
+    @property
+    def pid(self) -> int:
+        assert self.process is not None
+        return self.process.pid
+
+    def exit_code(self) -> int | None:
+        return None if self.process is None else self.process.poll()
+
+    def cpu_seconds(self) -> float | None:
+        """User plus system CPU time the node has used so far (from /proc; ``None`` without it)."""
+        if self.process is None:
+            return None
+        try:
+            fields = Path(f'/proc/{self.pid}/stat').read_text().rsplit(')', 1)[1].split()
+        except (OSError, IndexError):
+            return None
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+    def log_tail(self, lines: int = 6) -> str:
+        """What the node said of its end: its own ``NAME: error: ...`` line if it wrote one
+        (a node that stops itself does, and rclpy then logs the exception's traceback after
+        it), else the last ``lines`` lines of its log."""
+        try:
+            text = self.log_path.read_text(errors='replace').strip().splitlines()
+        except OSError:
+            return ''
+        useful = [line for line in text if 'RTPS_TRANSPORT_SHM' not in line]
+        own_words = [line for line in useful if ': error: ' in line]
+        return own_words[-1] if own_words else '\n'.join(useful[-lines:])
+
+    def interrupt(self) -> None:
+        """Send SIGINT once (the node shuts down cleanly)."""
+        if self.process is not None and self.process.poll() is None and not self._interrupted:
+            self._interrupted = True
+            with contextlib.suppress(ProcessLookupError):
+                self.process.send_signal(signal.SIGINT)
+
+    def stop(self, grace_s: float = 10.0) -> int | None:
+        """SIGINT (once), then SIGTERM, then SIGKILL: only this process, by its PID."""
+        if self.process is None:
+            return None
+        for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            if self.process.poll() is not None:
+                break
+            if sig == signal.SIGINT:
+                self.interrupt()
+            else:
+                try:
+                    self.process.send_signal(sig)
+                except ProcessLookupError:
+                    break
+            try:
+                self.process.wait(timeout=wait)
+            except subprocess.TimeoutExpired:
+                continue
+        if self._log is not None:
+            self._log.close()
+        return self.process.poll()

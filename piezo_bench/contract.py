@@ -1,0 +1,314 @@
+"""The topic contract: every topic of the bench, what it carries, how it is delivered, who talks.
+
+This module is the one place that says it. The nodes create their publishers and
+subscriptions from it, the runner derives the frames a recorder must credit, the recorder
+its topics and their QoS, ``export`` its columns, the player what it can replay, and the
+README's topic table is held to it by a test. An outside node (a harvester of one's own)
+codes against it too. No ROS import: QoS is described here as numbers
+(`QosSpec`), which ``nodes.qos`` turns into rclpy profiles and the recorder into rosbags'.
+
+Frames (``Float64MultiArray``, see `piezo_bench.frames`) carry named channels whose names
+end in their SI unit (``force_N``); `Channel.unit` says the unit in words for viewers and
+tables.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+__all__ = [
+    'DEFAULT_RECORDED',
+    'EXPORT_COLUMNS',
+    'FRAME_TOPICS',
+    'REPLAYABLE',
+    'SOURCE_NODES',
+    'TOPICS',
+    'Channel',
+    'QosClass',
+    'QosSpec',
+    'Topic',
+    'frame_topics_of',
+    'inputs_of',
+    'markdown_table',
+    'qos_spec',
+]
+
+#: How a topic is delivered. ``frame``: every frame of the run, reliable, kept for a late
+#: reader (transient-local, at least twice the credit window); ``latched``: one message,
+#: kept for a late reader; ``event``: reliable, not kept (the runner's plumbing); ``stream``:
+#: reliable, not kept, ROS's default depth of 10 (``/clock``, ``/efficiency``).
+QosClass = Literal['frame', 'latched', 'event', 'stream']
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile as numbers: KEEP_LAST ``depth``, reliable, transient-local or volatile."""
+
+    depth: int
+    transient_local: bool
+    reliable: bool = True
+
+
+def qos_spec(qos: QosClass, window: int) -> QosSpec:
+    """The profile of a QoS class; ``window``: the credit window in frames."""
+    if qos == 'frame':
+        return QosSpec(depth=max(2 * window, 8), transient_local=True)
+    if qos == 'latched':
+        return QosSpec(depth=1, transient_local=True)
+    if qos == 'event':
+        return QosSpec(depth=64, transient_local=False)
+    return QosSpec(depth=10, transient_local=False)
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One signal of a frame: its name (unit suffix included), unit, and `export` column if any."""
+
+    name: str
+    unit: str
+    export: str = ''  # the column ``piezo-bench export`` writes it as ('' = not exported)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic: name, message type, QoS class, channels (frames only), publishers and readers."""
+
+    name: str
+    msg_type: str
+    qos: QosClass
+    meaning: str
+    publishers: tuple[str, ...]
+    readers: tuple[str, ...]
+    channels: tuple[Channel, ...] = ()
+
+    @property
+    def is_frame(self) -> bool:
+        """Carries a frame for every sequence number of the run."""
+        return self.qos == 'frame'
+
+    @property
+    def channel_names(self) -> tuple[str, ...]:
+        return tuple(c.name for c in self.channels)
+
+
+#: The nodes that own sim time and emit the frames everything else follows.
+SOURCE_NODES = ('road_generator', 'utm', 'player')
+_EVERY_NODE = ('road_generator', 'utm', 'player', 'quarter_car', 'transducer', 'harvester', 'daq')
+_ALL = (*_EVERY_NODE, 'efficiency_monitor', 'recorder')
+_MULTI = 'std_msgs/msg/Float64MultiArray'
+
+_TOPIC_LIST = (
+    Topic(
+        '/road/height',
+        _MULTI,
+        'frame',
+        "road profile x0 and its rate x0' (slope of the piecewise-linear profile)",
+        ('road_generator', 'player'),
+        ('quarter_car', 'recorder'),
+        (Channel('road_height_m', 'm', 'road_height'), Channel('road_rate_m_per_s', 'm/s')),
+    ),
+    Topic(
+        '/stack/force',
+        _MULTI,
+        'frame',
+        'force on the stack F (the UTM, or the strut force of the quarter car)',
+        ('utm', 'quarter_car', 'player'),
+        ('transducer', 'daq', 'recorder'),
+        (Channel('force_N', 'N', 'force'),),
+    ),
+    Topic(
+        '/stack/motion',
+        _MULTI,
+        'frame',
+        "stack compression x, its rate x', and the residual force f_r = T v_t - (T^2/C) x",
+        ('transducer',),
+        ('quarter_car', 'daq', 'recorder'),
+        (
+            Channel('displacement_m', 'm', 'displacement'),
+            Channel('velocity_m_per_s', 'm/s', 'velocity'),
+            Channel('residual_force_N', 'N'),
+        ),
+    ),
+    Topic(
+        '/stack/law',
+        _MULTI,
+        'latched',
+        "the stack's mechanical port law m, b, k + T^2/C (one sample)",
+        ('transducer',),
+        ('quarter_car', 'recorder'),
+        (Channel('mass_kg', 'kg'), Channel('damping_n_s_per_m', 'N s/m'), Channel('stiffness_n_per_m', 'N/m')),
+    ),
+    Topic(
+        '/stack/voltage',
+        _MULTI,
+        'frame',
+        'terminal voltage v_p',
+        ('transducer',),
+        ('harvester', 'daq', 'recorder'),
+        (Channel('voltage_V', 'V', 'voltage'),),
+    ),
+    Topic(
+        '/stack/energy',
+        _MULTI,
+        'frame',
+        "exact energy of each step into / out of the stack, its stored energy, and F x'",
+        ('transducer',),
+        ('efficiency_monitor', 'recorder'),
+        (
+            Channel('mechanical_J', 'J'),
+            Channel('electrical_J', 'J'),
+            Channel('damping_J', 'J'),
+            Channel('hysteresis_J', 'J'),
+            Channel('stored_J', 'J'),
+            Channel('p_mec_W', 'W'),
+        ),
+    ),
+    Topic(
+        '/load/current',
+        _MULTI,
+        'frame',
+        'load current i_p, harvested power and energy',
+        ('harvester',),
+        ('transducer', 'daq', 'efficiency_monitor', 'recorder'),
+        (Channel('current_A', 'A', 'current'), Channel('power_W', 'W'), Channel('energy_J', 'J')),
+    ),
+    Topic(
+        '/car/state',
+        _MULTI,
+        'frame',
+        'quarter car displacements x1, x2 (published when recorded: publish_car_state)',
+        ('quarter_car',),
+        ('recorder',),
+        (Channel('unsprung_displacement_m', 'm'), Channel('sprung_displacement_m', 'm')),
+    ),
+    Topic(
+        '/daq/measured',
+        _MULTI,
+        'frame',
+        'the signals as the DAQ measures them (16-bit ADC, Butterworth on force and velocity)',
+        ('daq',),
+        ('efficiency_monitor', 'recorder'),
+        (
+            Channel('force_N', 'N', 'measured_force'),
+            Channel('displacement_m', 'm', 'measured_displacement'),
+            Channel('velocity_m_per_s', 'm/s', 'measured_velocity'),
+            Channel('voltage_V', 'V', 'measured_voltage'),
+            Channel('current_A', 'A', 'measured_current'),
+            Channel('sense_voltage_V', 'V'),
+        ),
+    ),
+    Topic(
+        '/load/law',
+        'std_msgs/msg/Float64',
+        'latched',
+        "the load's port law i_p = G v_p: its conductance G [S]",
+        ('harvester',),
+        ('transducer', 'recorder'),
+    ),
+    Topic(
+        '/efficiency',
+        'diagnostic_msgs/msg/DiagnosticArray',
+        'stream',
+        'running P_ele, P_mec,in, P_mec,net and eta_NP',
+        ('efficiency_monitor',),
+        ('recorder',),
+    ),
+    Topic(
+        '/efficiency/report',
+        'std_msgs/msg/String',
+        'latched',
+        'the final report, JSON',
+        ('efficiency_monitor',),
+        ('runner', 'recorder'),
+    ),
+    Topic(
+        '/bench/config',
+        'std_msgs/msg/String',
+        'latched',
+        "the run's configuration, JSON (also the bag's custom_data)",
+        ('runner',),
+        ('recorder',),
+    ),
+    Topic(
+        '/bench/start',
+        'std_msgs/msg/Bool',
+        'latched',
+        "the runner's go signal",
+        ('runner',),
+        (*SOURCE_NODES, 'recorder'),
+    ),
+    Topic(
+        '/bench/end',
+        'std_msgs/msg/UInt64',
+        'latched',
+        'the number of frames of the run, from the source after its last frame',
+        SOURCE_NODES,
+        ('efficiency_monitor', 'recorder'),
+    ),
+    Topic(
+        '/bench/credit',
+        'diagnostic_msgs/msg/KeyValue',
+        'event',
+        'a sink has finished frame N: key = node, value = N',
+        ('efficiency_monitor', 'recorder'),
+        SOURCE_NODES,
+    ),
+    Topic(
+        '/bench/heartbeat',
+        'diagnostic_msgs/msg/KeyValue',
+        'event',
+        'node liveness: key = node, value = "ready last_seq"',
+        _ALL,
+        ('runner',),
+    ),
+    Topic(
+        '/clock',
+        'rosgraph_msgs/msg/Clock',
+        'stream',
+        'sim time, from the source (at most every clock_period_s of wall time)',
+        SOURCE_NODES,
+        _ALL,  # every node runs on sim time (use_sim_time)
+    ),
+)
+
+#: Every topic of the bench by name, in the order of the table above.
+TOPICS: dict[str, Topic] = {t.name: t for t in _TOPIC_LIST}
+
+#: Topics that carry a frame for every sequence number (``/stack/law`` is one latched sample).
+FRAME_TOPICS = tuple(name for name, t in TOPICS.items() if t.is_frame)
+
+#: What a recorder takes by default: everything but the runner's plumbing.
+DEFAULT_RECORDED = tuple(name for name, t in TOPICS.items() if t.qos != 'event')
+
+#: The source topics a bench can be driven from (by the player, in a replay).
+REPLAYABLE = tuple(name for name, t in TOPICS.items() if t.is_frame and 'player' in t.publishers)
+
+#: What ``piezo-bench export`` writes: column name -> (topic, channel).
+EXPORT_COLUMNS: dict[str, tuple[str, str]] = {
+    c.export: (t.name, c.name) for t in TOPICS.values() for c in t.channels if c.export
+}
+
+
+def frame_topics_of(nodes: tuple[str, ...] | list[str]) -> tuple[str, ...]:
+    """The frame topics that ``nodes`` publish (what a recorder of their bench must credit)."""
+    return tuple(name for name in FRAME_TOPICS if any(n in TOPICS[name].publishers for n in nodes))
+
+
+def inputs_of(node: str) -> tuple[str, ...]:
+    """The frame topics ``node`` reads."""
+    return tuple(name for name in FRAME_TOPICS if node in TOPICS[name].readers)
+
+
+def markdown_table() -> str:
+    """The README's topic table, made from this module (a test holds the README to it)."""
+    rows = [
+        '| topic | type | QoS | published by → read by | channels [unit] / content |',
+        '|---|---|---|---|---|',
+    ]
+    for t in TOPICS.values():
+        channels = ', '.join(f'`{c.name}` [{c.unit}]' for c in t.channels)
+        content = f'{channels}: {t.meaning}' if channels else t.meaning
+        talk = f'{", ".join(t.publishers)} → {", ".join(t.readers)}'
+        rows.append(f'| `{t.name}` | {t.msg_type.replace("/msg/", "/")} | {t.qos} | {talk} | {content} |')
+    return '\n'.join(rows)
