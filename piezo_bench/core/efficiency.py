@@ -29,6 +29,7 @@ __all__ = [
     'MeasuredSignals',
     'PowerFigures',
     'cycle_bounds',
+    'efficiency_report',
     'energy_balance',
     'ideal_figures',
     'measured_figures',

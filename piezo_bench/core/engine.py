@@ -25,7 +25,14 @@ from .stepping import StepFrame, StepSimulator, concatenate_frames
 from .transducer import build_force_driven_model
 from .utm import Excitation, ProfileExcitation
 
-__all__ = ['MEASURED_SIGNALS', 'PORT_SIGNALS', 'SimulationResult', 'simulate_road', 'simulate_utm']
+__all__ = [
+    'MEASURED_SIGNALS',
+    'PORT_SIGNALS',
+    'SimulationResult',
+    'simulate_road',
+    'simulate_road_split',
+    'simulate_utm',
+]
 
 FloatArray = NDArray[np.float64]
 

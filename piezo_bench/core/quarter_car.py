@@ -25,8 +25,10 @@ from .transducer import stack_energy_weights
 __all__ = [
     'PlantFrame',
     'QuarterCarPlant',
+    'StackLaw',
     'build_rigid_plant_model',
     'build_road_model',
+    'residual_force',
     'rigid_stack_transfer',
 ]
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ParameterError
+from .errors import ParameterError, require_profile
 from .iir import filter_df2t
 from .linear import expm
 from .params import RoadParams
@@ -231,18 +231,7 @@ class ProfileRoad:
     """A given road profile ``(time_s, height_m)``, resampled linearly to the bench rate."""
 
     def __init__(self, time_s: FloatArray, height_m: FloatArray, sample_rate_hz: float = 1000.0) -> None:
-        t = np.asarray(time_s, dtype=np.float64)
-        x = np.asarray(height_m, dtype=np.float64)
-        if t.ndim != 1 or t.shape != x.shape or t.size < 2:
-            msg = f'road profile needs matching 1-D time and height columns of >= 2 rows, got {t.shape} and {x.shape}'
-            raise ParameterError(msg)
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(x))):
-            msg = 'road profile contains non-finite values'
-            raise ParameterError(msg)
-        if np.any(np.diff(t) <= 0.0):
-            row = int(np.flatnonzero(np.diff(t) <= 0.0)[0]) + 1
-            msg = f'road profile time must increase strictly; it does not at row {row}'
-            raise ParameterError(msg)
+        t, x = require_profile('road', 'height', time_s, height_m)
         self.sample_period_s = 1.0 / sample_rate_hz
         self._time = t - t[0]
         self._height = x

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ParameterError, require_finite, require_non_negative, require_positive
+from .errors import ParameterError, require_finite, require_non_negative, require_positive, require_profile
 
 __all__ = ['Excitation', 'ProfileExcitation', 'SineExcitation', 'StepExcitation']
 
@@ -94,18 +94,7 @@ class ProfileExcitation:
     period_s: float | None = None
 
     def __post_init__(self) -> None:
-        t = np.asarray(self.time_s, dtype=np.float64)
-        f = np.asarray(self.force_n, dtype=np.float64)
-        if t.ndim != 1 or t.shape != f.shape or t.size < 2:
-            msg = f'force profile needs matching time and force columns of >= 2 rows, got {t.size} and {f.size}'
-            raise ParameterError(msg)
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(f))):
-            msg = 'force profile contains non-finite values'
-            raise ParameterError(msg)
-        if np.any(np.diff(t) <= 0.0):
-            row = int(np.flatnonzero(np.diff(t) <= 0.0)[0]) + 1
-            msg = f'force profile time must increase strictly; it does not at row {row}'
-            raise ParameterError(msg)
+        t, f = require_profile('force', 'force', self.time_s, self.force_n)
         if np.any(np.abs(f) > MAX_FORCE_N):
             msg = f'force profile exceeds the load cell range of {MAX_FORCE_N:g} N'
             raise ParameterError(msg)
