@@ -150,7 +150,11 @@ class RecorderNode(BenchNode):
                 self.beat_now()  # everything is in the bag: the runner waits for this heartbeat
 
     def close(self) -> None:
-        self.bag.close()
+        # what arrived before the stop but waits for the next poll goes into the bag too
+        try:
+            self.take_polled()
+        finally:
+            self.bag.close()
         self.get_logger().info(f'bag closed: {self.bag.path}')
 
 
