@@ -52,6 +52,8 @@ class PolledSubscriptions:
     def __init__(self, node: Node, private_api: bool | None = None) -> None:
         self._node = node
         self.private_api = private_api_available(node) if private_api is None else private_api
+        if private_api is None and not self.private_api:
+            node.get_logger().warning('this rclpy lacks what polled inputs use: they fall back to public API, slower')
         self._subscriptions: list[Subscription] = []
         self._queued: deque[tuple[Callable[[bytes], None], bytes]] = deque()  # the fallback's
 
