@@ -50,6 +50,8 @@ setup(
     license='Apache-2.0',
     python_requires='>=3.11',
     entry_points={
+        # the bench fixture for users' own tests (piezo_bench.testing)
+        'pytest11': ['piezo_bench = piezo_bench.testing'],
         'console_scripts': [
             'piezo-bench = piezo_bench.bench.cli:main',
             *[f'{name} = piezo_bench.nodes.{name}:main' for name in NODES],

@@ -1,4 +1,4 @@
-"""The package's layers, from its imports: core (no ROS) <- frames, bag, file I/O, contract <- nodes <- bench.
+"""The package's layers, from its imports: core (no ROS) <- frames, bag, I/O, contract <- nodes <- bench <- testing.
 
 A module may import from its own layer and the ones below it, never above; ROS (rclpy and the
 message packages) only from the nodes and the bench. A node process loads what it runs.
@@ -16,7 +16,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = REPO / 'piezo_bench'
-LAYERS = {'core': 0, 'io': 1, 'nodes': 2, 'bench': 3}
+LAYERS = {'core': 0, 'io': 1, 'nodes': 2, 'bench': 3, 'testing': 4}
 ROS_MODULES = ('rclpy', 'std_msgs', 'diagnostic_msgs', 'rosgraph_msgs', 'builtin_interfaces', 'rcl_interfaces')
 
 

@@ -337,3 +337,16 @@ def test_missing_shared_files_are_one_line_errors_that_say_where_it_looked(
             share.share_file('config', 'road.yaml')
     finally:
         share.share_dir.cache_clear()
+
+
+def test_a_users_bench_test_passes_from_the_wheel(
+    wheel_install: Install, ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    """examples/test_with_bench.py, as a user runs it: the bench fixture comes from the wheel's
+    pytest11 entry point, the outside harvester imports the installed contract and codec."""
+    for name in ('my_harvester.py', 'test_with_bench.py'):
+        shutil.copy(REPO / 'examples' / name, tmp_path / name)
+    env = {k: v for k, v in wheel_install.environment(ros_env, tmp_path).items() if not k.startswith('PYTEST')}
+    command = [str(wheel_install.python), '-m', 'pytest', '-q', '-p', 'no:cacheprovider', 'test_with_bench.py']
+    done = _run(command, cwd=tmp_path, env=env, timeout=600)
+    assert '2 passed' in done.stdout, done.stdout

@@ -16,12 +16,12 @@ from ..csvio import InputFileError, write_columns
 from ..jsonio import json_safe
 from ..share import PackageDataError
 from .runner import SOURCES as SOURCE_OF
-from .runner import BenchError, BenchRunner
+from .runner import BenchError, BenchRunner, RunOutcome
 from .scenario import RunConfig, report_dict, run_inprocess
 from .stack_params import read_stack_params, stack_from_dict
 from .tables import format_report
 
-__all__ = ['build_parser', 'main']
+__all__ = ['build_parser', 'main', 'node_run_report']
 
 ENGINES = ('nodes', 'inprocess')
 
@@ -47,6 +47,7 @@ def _add_common_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--timeout-s', type=float, default=10.0, help='a node silent this long fails the run [s]')
     parser.add_argument('--log-dir', type=Path, default=None, help='node logs (default: a temporary folder)')
     parser.add_argument('--profile-dir', type=Path, default=None, help='every node writes a cProfile of its run here')
+    parser.add_argument('--external', type=_names, default=(), help='NAME[,NAME...]: your own nodes stand in')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -91,6 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument('--timeout-s', type=float, default=10.0, help='a node silent this long fails the run [s]')
     replay.add_argument('--log-dir', type=Path, default=None, help='node logs (default: a temporary folder)')
     replay.add_argument('--profile-dir', type=Path, default=None, help='every node writes a cProfile of its run here')
+    replay.add_argument('--external', type=_names, default=(), help='NAME[,NAME...]: your own nodes stand in')
     ident = sub.add_parser('identify', help="fit the stack's parameters to UTM runs (eq. 17)")
     ident.add_argument('bags', type=Path, nargs='+', help='bags with /stack/force and /daq/measured')
     ident.add_argument('--validate', type=Path, nargs='*', default=[], help='held-out bags to check the fit on')
@@ -169,8 +171,11 @@ def _command_replay(args: argparse.Namespace) -> int:
         progress=_progress_bar,
         total_frames=len(frames[topic]),
         source='player',
+        external=args.external,
+        frame_size=frames[topic][0].n_samples,
+        sample_rate_hz=1.0 / frames[topic][0].period_s,
     )
-    outcome = runner.run()
+    outcome = _run_with_externals(runner)
     _print_warnings(outcome.warnings)
     report = report_dict(config, 'nodes (replay)', outcome.report, outcome.run_wall_s)
     print(f'replay of {args.bag} ({topic})')
@@ -268,6 +273,22 @@ def _refuse_existing_bag(bag: Path | None) -> None:
         raise InputFileError(msg)
 
 
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(name.strip() for name in text.split(',') if name.strip())
+
+
+def _run_with_externals(runner: BenchRunner) -> RunOutcome:
+    """Run, first telling the user how to start each outside node (on stderr: the report is stdout)."""
+    for name in runner.external:
+        print(
+            f'piezo-bench: waiting up to {runner.timeout_s:g} s for your node {name} on ROS domain '
+            f'{runner.domain_id}; start it as:\n  {runner.external_command(name)}',
+            file=sys.stderr,
+            flush=True,
+        )
+    return runner.run()
+
+
 def _print_warnings(warnings: list[str]) -> None:
     for text in warnings:
         print(f'piezo-bench: warning: {text}', file=sys.stderr, flush=True)
@@ -286,16 +307,24 @@ def _run_nodes(config: RunConfig, args: argparse.Namespace) -> dict[str, object]
         timeout_s=args.timeout_s,
         progress=_progress_bar,
         total_frames=config.total_frames(),
+        external=args.external,
+        frame_size=config.frame_size,
+        sample_rate_hz=config.sample_rate_hz,
     )
-    outcome = runner.run()
+    outcome = _run_with_externals(runner)
     _print_warnings(outcome.warnings)
+    return node_run_report(config, outcome, args.bag)
+
+
+def node_run_report(config: RunConfig, outcome: RunOutcome, bag: Path | None) -> dict[str, object]:
+    """The report of a node-bench run, as ``--report-json`` writes it."""
     report = report_dict(config, 'nodes', outcome.report, outcome.run_wall_s)
     report['startup_s'] = outcome.startup_s
     report['command_wall_time_s'] = outcome.total_wall_s
     report['harvested_J'] = outcome.report.get('harvested_J')
     report['log_dir'] = str(outcome.log_dir)
-    if args.bag is not None:
-        report['bag'] = str(args.bag)
+    if bag is not None:
+        report['bag'] = str(bag)
     return report
 
 
@@ -303,6 +332,9 @@ def _command_run(args: argparse.Namespace) -> int:
     config = _config_from_args(args)
     _refuse_existing_bag(args.bag)
     if args.engine == 'inprocess':
+        if args.external:
+            msg = '--external puts a node of your own into the node bench: it needs --engine nodes'
+            raise ParameterError(msg)
         result, report = run_inprocess(config)
         if args.bag is not None:
             from .result_bag import write_result_bag

@@ -19,15 +19,16 @@ from diagnostic_msgs.msg import KeyValue
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import Bool, String
+from std_msgs.msg import Bool, Float64MultiArray, String
 
+from ..boundary import ContractError, FrameCheck
 from ..nodes.qos import topic_qos
 
-__all__ = ['BenchGraph']
+__all__ = ['BenchGraph', 'environment']
 
 
 @contextlib.contextmanager
-def _environment(settings: dict[str, str]) -> Iterator[None]:
+def environment(settings: dict[str, str]) -> Iterator[None]:
     """``settings`` in ``os.environ`` inside the block, the caller's environment after it."""
     saved = {key: os.environ.get(key) for key in settings}
     os.environ.update(settings)
@@ -49,12 +50,13 @@ class BenchGraph:
 
     def __init__(self, domain_id: int, config_json: str, run_environment: dict[str, str]) -> None:
         self.context = Context()
-        with _environment({k: run_environment[k] for k in self.ENVIRONMENT if k in run_environment}):
+        with environment({k: run_environment[k] for k in self.ENVIRONMENT if k in run_environment}):
             rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
             self.node = rclpy.create_node('piezo_bench_runner', context=self.context)
         self.ready: dict[str, bool] = {}
         self.sequence: dict[str, int] = {}
         self.report: dict[str, Any] | None = None
+        self.violation: str | None = None  # the first contract violation of an outside node
         self.node.create_subscription(KeyValue, '/bench/heartbeat', self._on_heartbeat, topic_qos('/bench/heartbeat'))
         self.node.create_subscription(String, '/efficiency/report', self._on_report, topic_qos('/efficiency/report'))
         self._start_pub = self.node.create_publisher(Bool, '/bench/start', topic_qos('/bench/start'))
@@ -68,6 +70,40 @@ class BenchGraph:
         self.ready[msg.key] = ready == '1'
         with contextlib.suppress(ValueError):
             self.sequence[msg.key] = max(self.sequence.get(msg.key, -1), int(seq))
+
+    def check_frames(self, node: str, topic: str, check: FrameCheck, window: int) -> None:
+        """Read ``topic`` of the outside node ``node`` and hold each frame to ``check``;
+        its last good frame is the node's progress."""
+
+        def on_frame(raw: bytes) -> None:
+            if self.violation is not None:
+                return
+            try:
+                check.check(raw)
+            except ContractError as exc:
+                self.violation = f'external node {node}: {topic}: {exc}'
+                return
+            self.sequence[node] = max(self.sequence.get(node, -1), check.last_sequence)
+
+        self.node.create_subscription(Float64MultiArray, topic, on_frame, topic_qos(topic, window), raw=True)
+
+    def missing_ports(
+        self, node: str, outputs: tuple[str, ...], latched: tuple[str, ...], inputs: tuple[str, ...]
+    ) -> list[str]:
+        """What the graph does not show yet of an outside node: it, its publishers, its subscriptions."""
+        if node not in self.node.get_node_names():
+            return [f'no node named {node}']
+        missing = [
+            f'it does not publish {topic}'
+            for topic in (*outputs, *latched)
+            if not any(e.node_name == node for e in self.node.get_publishers_info_by_topic(topic))
+        ]
+        missing += [
+            f'it does not subscribe {topic}'
+            for topic in inputs
+            if not any(e.node_name == node for e in self.node.get_subscriptions_info_by_topic(topic))
+        ]
+        return missing
 
     def _on_report(self, msg: Any) -> None:
         self.report = json.loads(msg.data)

@@ -16,16 +16,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ['NodeProcess', 'node_command']
+__all__ = ['NodeProcess', 'node_command', 'param_text']
 
 
-def _param_text(value: Any) -> str:
+def param_text(value: Any) -> str:
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, float):
         return repr(value)
     if isinstance(value, (list, tuple)):
-        return '[' + ','.join(_param_text(v) for v in value) + ']'
+        return '[' + ','.join(param_text(v) for v in value) + ']'
     if isinstance(value, str):
         return value if value else "''"
     return str(value)
@@ -39,7 +39,7 @@ def node_command(
     if params_file is not None:
         cmd += ['--params-file', str(params_file)]
     for key, value in overrides.items():
-        cmd += ['-p', f'{key}:={_param_text(value)}']
+        cmd += ['-p', f'{key}:={param_text(value)}']
     return cmd
 
 

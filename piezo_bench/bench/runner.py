@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import random
+import shlex
 import signal
 import tempfile
 import threading
@@ -22,10 +23,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..contract import frame_topics_of
+from ..boundary import FrameCheck
+from ..contract import TOPICS, frame_topics_of
 from ..frames import CREDIT_WINDOW_FRAMES
 from ..share import config_dir, share_file
-from .processes import NodeProcess, node_command
+from .processes import NodeProcess, node_command, param_text
 
 if TYPE_CHECKING:  # rclpy loads when a run starts, not with the CLI
     from .graph import BenchGraph
@@ -77,9 +79,20 @@ class BenchRunner:
         source: str | None = None,
         programs: dict[str, list[str]] | None = None,
         profile_dir: Path | None = None,
+        external: tuple[str, ...] = (),
+        frame_size: int = 100,
+        sample_rate_hz: float = 1000.0,
     ) -> None:
         if scenario not in PIPELINES:
             msg = f'unknown scenario {scenario!r}'
+            raise BenchError(msg)
+        boxes = [source or SOURCES[scenario], *PIPELINES[scenario][1:]]
+        unknown = [name for name in external if name not in boxes]
+        if unknown:
+            msg = f'--external {",".join(unknown)}: not a node of the {scenario} bench (its nodes: {", ".join(boxes)})'
+            raise BenchError(msg)
+        if external and total_frames <= 0:
+            msg = 'an outside node is checked against the run: give the runner total_frames'
             raise BenchError(msg)
         self.scenario = scenario
         self.source = source or SOURCES[scenario]  # the player stands in for it in a replay
@@ -96,16 +109,76 @@ class BenchRunner:
         self.total_frames = total_frames
         self.programs = programs or {}  # a node started by another program than its module (a test's)
         self.profile_dir = profile_dir  # every node writes a cProfile of its run here
+        self.external = tuple(external)  # nodes of the user's own, started outside the runner
+        self.frame_size = frame_size  # with sample_rate_hz and total_frames: what an outside node's frames must be
+        self.sample_rate_hz = sample_rate_hz
         self.nodes: list[NodeProcess] = []
         self.started_at: float | None = None  # when the source got the go signal
         self._stop_signal: int | None = None
 
     # ---------------------------------------------------------------------------------------
     def _node_list(self) -> list[str]:
+        """Every node of this bench, upstream first, the external ones included."""
         names = [self.source, *PIPELINES[self.scenario][1:]]
         if self.bag is not None:
             names.append('recorder')
         return names
+
+    def _parameters(self, name: str) -> dict[str, Any]:
+        """The ``-p`` parameters of a node on top of the scenario's parameters file."""
+        # fast_exit: a node skips the interpreter's finalization once everything is closed
+        params: dict[str, Any] = {'use_sim_time': True, 'window': self.window, 'fast_exit': True}
+        if self.profile_dir is not None:
+            params['profile_dir'] = str(self.profile_dir.resolve())
+        if name == self.source:
+            params['sinks'] = ['efficiency_monitor'] + (['recorder'] if self.bag is not None else [])
+        if name == 'quarter_car':
+            params['publish_car_state'] = self.bag is not None
+        if name == 'recorder':
+            assert self.bag is not None
+            params.update(
+                {
+                    'bag_path': str(self.bag),
+                    'storage': self.bag_storage,
+                    'credit_topics': list(frame_topics_of(PIPELINES[self.scenario])),
+                }
+            )
+        params.update(self.overrides.get(name, {}))
+        return params
+
+    def external_arguments(self, name: str) -> list[str]:
+        """The ROS arguments an outside node needs to take ``name``'s place: its node name, the
+        scenario's parameters file, sim time and this run's parameters of ``name``."""
+        params = {'use_sim_time': True, **self.overrides.get(name, {})}
+        args = [
+            '--ros-args',
+            '-r',
+            f'__node:={name}',
+            '--params-file',
+            str(share_file('config', f'{self.scenario}.yaml')),
+        ]
+        for key, value in params.items():
+            args += ['-p', f'{key}:={param_text(value)}']
+        return args
+
+    def external_command(self, name: str) -> str:
+        """The whole command line for an outside node ``name``, with this run's domain, to print."""
+        env = f'ROS_DOMAIN_ID={self.domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST'
+        return f'{env} YOUR_NODE {shlex.join(self.external_arguments(name))}'
+
+    def external_ports(self, name: str) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
+        """What an outside node ``name`` must do here, by the contract: the frame topics it
+        publishes and the latched ones, each read by another node of this bench, and the
+        frame topics it reads that this bench publishes."""
+        others = [n for n in self._node_list() if n != name]
+        frames, latched, inputs = [], [], []
+        for topic in TOPICS.values():
+            read_here = any(n in topic.readers for n in others)
+            if name in topic.publishers and read_here and topic.qos in ('frame', 'latched'):
+                (frames if topic.is_frame else latched).append(topic.name)
+            if name in topic.readers and topic.is_frame and any(n in topic.publishers for n in others):
+                inputs.append(topic.name)
+        return tuple(frames), tuple(latched), tuple(inputs)
 
     def _environment(self) -> dict[str, str]:
         env = dict(os.environ)
@@ -122,28 +195,11 @@ class BenchRunner:
 
     def _commands(self) -> list[NodeProcess]:
         params_file = share_file('config', f'{self.scenario}.yaml')
-        sinks = ['efficiency_monitor'] + (['recorder'] if self.bag is not None else [])
         out = []
         for name in self._node_list():
-            # fast_exit: a node skips the interpreter's finalization once everything is closed
-            params: dict[str, Any] = {'use_sim_time': True, 'window': self.window, 'fast_exit': True}
-            if self.profile_dir is not None:
-                params['profile_dir'] = str(self.profile_dir.resolve())
-            if name == self.source:
-                params['sinks'] = sinks
-            if name == 'quarter_car':
-                params['publish_car_state'] = self.bag is not None
-            if name == 'recorder':
-                assert self.bag is not None
-                params.update(
-                    {
-                        'bag_path': str(self.bag),
-                        'storage': self.bag_storage,
-                        'credit_topics': list(frame_topics_of(PIPELINES[self.scenario])),
-                    }
-                )
-            params.update(self.overrides.get(name, {}))
-            command = node_command(name, params_file, params, self.programs.get(name))
+            if name in self.external:
+                continue
+            command = node_command(name, params_file, self._parameters(name), self.programs.get(name))
             out.append(NodeProcess(name, command, self.log_dir / f'{name}.log'))
         return out
 
@@ -173,6 +229,11 @@ class BenchRunner:
     def _request_stop(self, signum: int, _frame: object) -> None:
         self._stop_signal = signum
 
+    def request_stop(self) -> None:
+        """Stop a run going on in another thread, as SIGINT would: every node stopped, then
+        `KeyboardInterrupt` from `run`."""
+        self._stop_signal = signal.SIGINT
+
     def _check_stop(self) -> None:
         if self._stop_signal is not None:
             raise KeyboardInterrupt
@@ -200,6 +261,7 @@ class BenchRunner:
             from .graph import BenchGraph
 
             monitor = BenchGraph(self.domain_id, self.config_json, env)
+            self._check_externals(monitor)
             self._wait_ready(monitor, started)
             cpu_at_go = {node.name: node.cpu_seconds() for node in self.nodes}
             go = time.monotonic()
@@ -251,25 +313,58 @@ class BenchRunner:
                 msg = f'node {node.name} (pid {node.pid}) exited with status {code}' + (f':\n{tail}' if tail else '')
                 raise BenchError(msg)
 
+    def _check_externals(self, monitor: BenchGraph) -> None:
+        """Hold every frame an outside node publishes to the contract, from its first one."""
+        for name in self.external:
+            for topic in self.external_ports(name)[0]:
+                check = FrameCheck(topic, self.frame_size, 1.0 / self.sample_rate_hz, self.total_frames)
+                monitor.check_frames(name, topic, check, self.window)
+
+    def _spin_checked(self, monitor: BenchGraph) -> None:
+        """Spin; a node that died or an outside node's broken frame ends the run. A broken frame
+        can make a node downstream fail first: the frame that did it is named, not the node."""
+        self._spin(monitor)
+        try:
+            self._check_alive()
+        except BenchError:
+            for _ in range(6):  # what the frame flow still holds
+                if monitor.violation is not None:
+                    break
+                self._spin(monitor)
+            if monitor.violation is None:
+                raise
+        if monitor.violation is not None:
+            raise BenchError(monitor.violation)
+
     def _wait_ready(self, monitor: BenchGraph, started: float) -> None:
         names = [n.name for n in self.nodes]
         while True:
-            self._spin(monitor)
-            self._check_alive()
-            if all(monitor.ready.get(name) for name in names):
+            self._spin_checked(monitor)
+            missing_external = {name: monitor.missing_ports(name, *self.external_ports(name)) for name in self.external}
+            if all(monitor.ready.get(name) for name in names) and not any(missing_external.values()):
                 return
-            if time.monotonic() - started > self.startup_timeout_s:
+            waited = time.monotonic() - started
+            absent = [name for name, missing in missing_external.items() if missing]
+            if absent and waited > self.timeout_s:
+                name = absent[0]
+                msg = (
+                    f'external node {name} did not appear on ROS domain {self.domain_id} within '
+                    f'{self.timeout_s:.0f} s: {"; ".join(missing_external[name])}'
+                )
+                raise BenchError(msg)
+            if waited > self.startup_timeout_s:
                 missing = [name for name in names if not monitor.ready.get(name)]
                 msg = f'nodes not ready after {self.startup_timeout_s:.0f} s: {", ".join(missing)}'
                 raise BenchError(msg)
 
     def _watch(self, monitor: BenchGraph) -> dict[str, Any]:
-        names = [n.name for n in self.nodes]
+        # an outside node's progress is its last checked frame; one that sends no frames is not watched
+        watched = {n.name for n in self.nodes} | {n for n in self.external if self.external_ports(n)[0]}
+        names = [name for name in self._node_list() if name in watched]
         last_change = time.monotonic()
         last_seen: dict[str, int] = {}
         while monitor.report is None:
-            self._spin(monitor)
-            self._check_alive()
+            self._spin_checked(monitor)
             now = time.monotonic()
             current = {name: monitor.sequence.get(name, -1) for name in names}
             if current != last_seen:
@@ -295,8 +390,7 @@ class BenchRunner:
             return
         deadline = time.monotonic() + self.timeout_s
         while monitor.sequence.get('recorder', -1) < self.total_frames - 1:
-            self._spin(monitor)
-            self._check_alive()
+            self._spin_checked(monitor)
             if time.monotonic() > deadline:
                 msg = f'node recorder did not record every frame within {self.timeout_s:.0f} s'
                 raise BenchError(msg)
