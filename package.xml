@@ -22,9 +22,9 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- numba and rosbags have no rosdep key for Ubuntu 24.04 (rosdistro's python.yaml lists
-       python3-numba for bionic and focal only, and no rosbags key at all): the README's
-       full-install section installs them with pip. -->
+  <!-- numba, rosbags and foxglove-sdk have no rosdep key for Ubuntu 24.04 (rosdistro's
+       python.yaml lists python3-numba for bionic and focal only, and no rosbags or
+       foxglove-sdk key): the README's full-install section installs them with pip. -->
   <!-- the launch files -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

@@ -17,6 +17,7 @@ NODES = [
     'efficiency_monitor',
     'recorder',
     'player',
+    'live_view',
 ]
 
 setup(
@@ -41,6 +42,7 @@ setup(
         'rosbags>=0.10',
         'PyYAML>=6.0',
         'matplotlib>=3.6',
+        'foxglove-sdk>=0.30',
     ],
     extras_require={'test': ['pytest']},
     zip_safe=True,

@@ -114,7 +114,7 @@ _TOPIC_LIST = (
         'frame',
         'force on the stack F (the UTM, or the strut force of the quarter car)',
         ('utm', 'quarter_car', 'player'),
-        ('transducer', 'daq', 'recorder'),
+        ('transducer', 'daq', 'recorder', 'live_view'),
         (Channel('force_N', 'N', 'force'),),
     ),
     Topic(
@@ -123,7 +123,7 @@ _TOPIC_LIST = (
         'frame',
         "stack compression x, its rate x', and the residual force f_r = T v_t - (T^2/C) x",
         ('transducer',),
-        ('quarter_car', 'daq', 'recorder'),
+        ('quarter_car', 'daq', 'recorder', 'live_view'),
         (
             Channel('displacement_m', 'm', 'displacement'),
             Channel('velocity_m_per_s', 'm/s', 'velocity'),
@@ -145,7 +145,7 @@ _TOPIC_LIST = (
         'frame',
         'terminal voltage v_p',
         ('transducer',),
-        ('harvester', 'daq', 'recorder'),
+        ('harvester', 'daq', 'recorder', 'live_view'),
         (Channel('voltage_V', 'V', 'voltage'),),
     ),
     Topic(
@@ -170,7 +170,7 @@ _TOPIC_LIST = (
         'frame',
         'load current i_p, harvested power and energy',
         ('harvester',),
-        ('transducer', 'daq', 'efficiency_monitor', 'recorder'),
+        ('transducer', 'daq', 'efficiency_monitor', 'recorder', 'live_view'),
         (Channel('current_A', 'A', 'current'), Channel('power_W', 'W'), Channel('energy_J', 'J')),
     ),
     Topic(
@@ -212,7 +212,7 @@ _TOPIC_LIST = (
         'stream',
         'running P_ele, P_mec,in, P_mec,net and eta_NP',
         ('efficiency_monitor',),
-        ('recorder',),
+        ('recorder', 'live_view'),
     ),
     Topic(
         '/efficiency/report',
@@ -220,7 +220,7 @@ _TOPIC_LIST = (
         'latched',
         'the final report, JSON',
         ('efficiency_monitor',),
-        ('runner', 'recorder'),
+        ('runner', 'recorder', 'live_view'),
     ),
     Topic(
         '/bench/config',

@@ -48,6 +48,7 @@ def _add_common_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--log-dir', type=Path, default=None, help='node logs (default: a temporary folder)')
     parser.add_argument('--profile-dir', type=Path, default=None, help='every node writes a cProfile of its run here')
     parser.add_argument('--external', type=_names, default=(), help='NAME[,NAME...]: your own nodes stand in')
+    _add_live_options(parser)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -72,7 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common_run_options(utm)
     export = sub.add_parser('export', help="write a bag's signals as one wide CSV table (SI units)")
     export.add_argument('bag', type=Path, help='the bag folder')
-    export.add_argument('--csv', type=Path, required=True, help='the CSV file to write')
+    export.add_argument('--csv', type=Path, default=None, help='the CSV file to write')
+    export.add_argument('--foxglove', type=Path, default=None, help='an MCAP file of per-sample JSON channels')
+    export.add_argument(
+        '--display-rate-hz', type=float, default=None, help='--foxglove: samples kept per second (default: all)'
+    )
     report = sub.add_parser('report', help="a bag's paper-style tables, and its plots as PNG with --out")
     report.add_argument('bag', type=Path, help='the bag folder')
     report.add_argument('--out', type=Path, default=None, help='folder for the PNG plots')
@@ -93,6 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument('--log-dir', type=Path, default=None, help='node logs (default: a temporary folder)')
     replay.add_argument('--profile-dir', type=Path, default=None, help='every node writes a cProfile of its run here')
     replay.add_argument('--external', type=_names, default=(), help='NAME[,NAME...]: your own nodes stand in')
+    _add_live_options(replay)
     ident = sub.add_parser('identify', help="fit the stack's parameters to UTM runs (eq. 17)")
     ident.add_argument('bags', type=Path, nargs='+', help='bags with /stack/force and /daq/measured')
     ident.add_argument('--validate', type=Path, nargs='*', default=[], help='held-out bags to check the fit on')
@@ -172,6 +178,7 @@ def _command_replay(args: argparse.Namespace) -> int:
         total_frames=len(frames[topic]),
         source='player',
         external=args.external,
+        live=_live(args),
         frame_size=frames[topic][0].n_samples,
         sample_rate_hz=1.0 / frames[topic][0].period_s,
     )
@@ -226,9 +233,21 @@ def _command_report(args: argparse.Namespace) -> int:
 def _command_export(args: argparse.Namespace) -> int:
     from ..bag import export_columns
 
-    table = export_columns(args.bag)
-    write_columns(args.csv, table)
-    print(f'{args.csv}: {table["time_s"].size} rows, columns {", ".join(table)}')
+    if args.csv is None and args.foxglove is None:
+        msg = 'export needs --csv FILE or --foxglove FILE.mcap (or both)'
+        raise ParameterError(msg)
+    if args.display_rate_hz is not None and not args.display_rate_hz > 0:
+        msg = f'--display-rate-hz must be > 0, got {args.display_rate_hz}'
+        raise ParameterError(msg)
+    if args.csv is not None:
+        table = export_columns(args.bag)
+        write_columns(args.csv, table)
+        print(f'{args.csv}: {table["time_s"].size} rows, columns {", ".join(table)}')
+    if args.foxglove is not None:
+        from .foxglove_export import export_foxglove
+
+        counts = export_foxglove(args.bag, args.foxglove, args.display_rate_hz)
+        print(f'{args.foxglove}: ' + ', '.join(f'{name} {n}' for name, n in counts.items()))
     return 0
 
 
@@ -273,6 +292,21 @@ def _refuse_existing_bag(bag: Path | None) -> None:
         raise InputFileError(msg)
 
 
+def _add_live_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--live', action='store_true', help='serve the run to Foxglove while it goes (live_view)')
+    parser.add_argument('--live-host', default='127.0.0.1', help='address of the live view server')
+    parser.add_argument('--live-port', type=int, default=8765, help='port of the live view server')
+
+
+def _live(args: argparse.Namespace) -> dict[str, object] | None:
+    if not args.live:
+        return None
+    if not 1 <= args.live_port <= 65535:
+        msg = f'--live-port must be a TCP port (1-65535), got {args.live_port}'
+        raise ParameterError(msg)
+    return {'host': args.live_host, 'port': args.live_port}
+
+
 def _names(text: str) -> tuple[str, ...]:
     return tuple(name.strip() for name in text.split(',') if name.strip())
 
@@ -308,6 +342,7 @@ def _run_nodes(config: RunConfig, args: argparse.Namespace) -> dict[str, object]
         progress=_progress_bar,
         total_frames=config.total_frames(),
         external=args.external,
+        live=_live(args),
         frame_size=config.frame_size,
         sample_rate_hz=config.sample_rate_hz,
     )
@@ -332,8 +367,8 @@ def _command_run(args: argparse.Namespace) -> int:
     config = _config_from_args(args)
     _refuse_existing_bag(args.bag)
     if args.engine == 'inprocess':
-        if args.external:
-            msg = '--external puts a node of your own into the node bench: it needs --engine nodes'
+        if args.external or args.live:
+            msg = f'--{"external" if args.external else "live"} is a node of the node bench: it needs --engine nodes'
             raise ParameterError(msg)
         result, report = run_inprocess(config)
         if args.bag is not None:

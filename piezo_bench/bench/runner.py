@@ -40,6 +40,8 @@ PIPELINES: dict[str, tuple[str, ...]] = {
     'utm': ('utm', 'transducer', 'harvester', 'daq', 'efficiency_monitor'),
 }
 SOURCES = {'road': 'road_generator', 'utm': 'utm'}
+#: Nodes that only watch: no frame of the run waits for them, so none is watched for progress.
+OBSERVERS = ('live_view',)
 
 
 class BenchError(RuntimeError):
@@ -80,6 +82,7 @@ class BenchRunner:
         programs: dict[str, list[str]] | None = None,
         profile_dir: Path | None = None,
         external: tuple[str, ...] = (),
+        live: dict[str, Any] | None = None,
         frame_size: int = 100,
         sample_rate_hz: float = 1000.0,
     ) -> None:
@@ -110,6 +113,7 @@ class BenchRunner:
         self.programs = programs or {}  # a node started by another program than its module (a test's)
         self.profile_dir = profile_dir  # every node writes a cProfile of its run here
         self.external = tuple(external)  # nodes of the user's own, started outside the runner
+        self.live = live  # the live_view node's parameters (host, port, ...), None: no live view
         self.frame_size = frame_size  # with sample_rate_hz and total_frames: what an outside node's frames must be
         self.sample_rate_hz = sample_rate_hz
         self.nodes: list[NodeProcess] = []
@@ -122,6 +126,8 @@ class BenchRunner:
         names = [self.source, *PIPELINES[self.scenario][1:]]
         if self.bag is not None:
             names.append('recorder')
+        if self.live is not None:
+            names.append('live_view')
         return names
 
     def _parameters(self, name: str) -> dict[str, Any]:
@@ -134,6 +140,8 @@ class BenchRunner:
             params['sinks'] = ['efficiency_monitor'] + (['recorder'] if self.bag is not None else [])
         if name == 'quarter_car':
             params['publish_car_state'] = self.bag is not None
+        if name == 'live_view':
+            params.update(self.live or {})
         if name == 'recorder':
             assert self.bag is not None
             params.update(
@@ -359,7 +367,8 @@ class BenchRunner:
 
     def _watch(self, monitor: BenchGraph) -> dict[str, Any]:
         # an outside node's progress is its last checked frame; one that sends no frames is not watched
-        watched = {n.name for n in self.nodes} | {n for n in self.external if self.external_ports(n)[0]}
+        watched = {n.name for n in self.nodes if n.name not in OBSERVERS}
+        watched |= {n for n in self.external if self.external_ports(n)[0]}
         names = [name for name in self._node_list() if name in watched]
         last_change = time.monotonic()
         last_seen: dict[str, int] = {}

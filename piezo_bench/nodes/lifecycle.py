@@ -70,7 +70,7 @@ def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except NodeStartupError as exc:
-        name = os.path.basename(args[0]) if args else 'node'
+        name = os.path.splitext(os.path.basename(args[0]))[0] if args else 'node'  # the executable's name
         print(f'{name}: error: {exc}', file=sys.stderr, flush=True)
         code = 2
     except SystemExit as exc:

@@ -1,0 +1,197 @@
+"""The live view at protocol level: a foxglove.sdk.v1 WebSocket client during real node-bench runs,
+the exported MCAP read back with the mcap library, and the shipped layout."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+import struct
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from piezo_bench.bag import read_frame_topics
+from piezo_bench.foxglove_view import DEFAULT_TOPICS, json_schema, schemas
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return int(s.getsockname()[1])
+
+
+def _cli(*args: str, env: dict[str, str]) -> subprocess.Popen[str]:
+    command = [sys.executable, '-m', 'piezo_bench.bench.cli', *args]
+    return subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+async def _watch(port: int, keep: int | None = None) -> dict[str, Any]:
+    """Connect (retrying while the bench starts), subscribe every channel, collect until the
+    server closes; ``keep``: hang up after that many messages instead."""
+    import websockets
+
+    for _ in range(600):
+        try:
+            ws = await websockets.connect(f'ws://127.0.0.1:{port}', subprotocols=['foxglove.sdk.v1'])
+            break
+        except OSError:
+            await asyncio.sleep(0.05)
+    else:
+        raise AssertionError(f'no live view on port {port}')
+    seen: dict[str, Any] = {'info': None, 'channels': {}, 'messages': {}}
+    by_id: dict[int, str] = {}
+    try:
+        while keep is None or sum(len(v) for v in seen['messages'].values()) < keep:
+            data = await asyncio.wait_for(ws.recv(), 60)
+            if isinstance(data, str):
+                message = json.loads(data)
+                if message['op'] == 'serverInfo':
+                    seen['info'] = message
+                elif message['op'] == 'advertise':
+                    for channel in message['channels']:
+                        by_id[channel['id']] = channel['topic']
+                        seen['channels'][channel['topic']] = channel
+                    subscriptions = [{'id': c['id'], 'channelId': c['id']} for c in message['channels']]
+                    await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': subscriptions}))
+            elif data[0] == 1:  # message data: subscription id, log time, payload
+                subscription, log_time = struct.unpack_from('<IQ', data, 1)
+                seen['messages'].setdefault(by_id[subscription], []).append((log_time, json.loads(data[13:])))
+    except websockets.ConnectionClosed:
+        pass
+    finally:
+        await ws.close()
+    return seen
+
+
+def test_a_client_sees_the_run_live_with_the_bags_values(ros_env: dict[str, str], tmp_path: Path) -> None:
+    port = _free_port()
+    bag = tmp_path / 'bag'
+    run = _cli('run', 'road', '--duration-s', '5', '--live', '--live-port', str(port), '--bag', str(bag), env=ros_env)
+    seen = asyncio.run(_watch(port))
+    out, err = run.communicate(timeout=120)
+    assert run.returncode == 0, err
+    assert seen['info']['op'] == 'serverInfo'
+    assert set(seen['channels']) == set(schemas(DEFAULT_TOPICS))
+    for topic, channel in seen['channels'].items():
+        assert channel['encoding'] == 'json'
+        assert json.loads(channel['schema']) == json_schema(topic), topic
+    frames = read_frame_topics(bag)
+    for topic in DEFAULT_TOPICS:
+        received = seen['messages'][topic]
+        assert len(received) > 100, topic  # 50 of the 1000 samples a second of sim time
+        recorded = {f.sequence: f for f in frames[topic]}
+        for log_time, message in received:
+            index = round(message['sim_time_s'] * 1000)
+            frame = recorded[index // 100]
+            assert log_time == round(message['sim_time_s'] * 1e9)
+            for name in frame.channels:
+                assert message[name] == float(frame.channel(name)[index % 100]), (topic, name, index)
+    (report,) = [m for _, m in seen['messages']['/efficiency/report']]
+    assert report['ideal']['P_ele_W'] > 0.0
+    assert seen['messages']['/view/hysteresis']
+    assert 'live view' not in out
+
+
+def test_a_client_that_drops_mid_run_changes_nothing(ros_env: dict[str, str], tmp_path: Path) -> None:
+    port = _free_port()
+    args = ['run', 'road', '--duration-s', '20', '--seed', '3']
+    live = _cli(*args, '--live', '--live-port', str(port), '--report-json', str(tmp_path / 'live.json'), env=ros_env)
+    seen = asyncio.run(_watch(port, keep=200))  # hangs up after 200 messages
+    assert live.wait(timeout=120) == 0
+    assert sum(len(v) for v in seen['messages'].values()) >= 200
+    plain = _cli(*args, '--report-json', str(tmp_path / 'plain.json'), env=ros_env)
+    assert plain.wait(timeout=120) == 0
+    with_live, without = (json.loads((tmp_path / f'{n}.json').read_text()) for n in ('live', 'plain'))
+    for part in ('ideal', 'measured', 'energy_balance'):
+        assert with_live[part] == without[part], part
+
+
+def test_the_foxglove_export_reads_back_crc_checked(ros_env: dict[str, str], tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    bag, out = tmp_path / 'bag', tmp_path / 'run.mcap'
+    assert _cli('run', 'road', '--duration-s', '2', '--bag', str(bag), env=ros_env).wait(timeout=120) == 0
+    export = _cli('export', str(bag), '--foxglove', str(out), env=ros_env)
+    assert export.wait(timeout=120) == 0, export.communicate()[1]
+    with out.open('rb') as f:
+        reader = make_reader(f, validate_crcs=True)
+        counts: dict[str, int] = {}
+        for _, channel, message in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            json.loads(message.data)
+        summary = reader.get_summary()
+        assert summary is not None
+        by_topic = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+    frame_topics = [t for t in read_frame_topics(bag) if t != '/stack/law']
+    assert set(counts) == set(schemas(frame_topics))
+    for topic in frame_topics:
+        assert counts[topic] == 2001, topic  # every sample of the 2 s run
+        assert json.loads(by_topic[topic].data) == json_schema(topic)
+        assert by_topic[topic].encoding == 'jsonschema'
+    assert counts['/view/hysteresis'] == 2001
+    assert counts['/efficiency/report'] == 1
+
+
+def _one_line_error(proc: subprocess.Popen[str]) -> str:
+    _, err = proc.communicate(timeout=120)
+    lines = [line for line in err.splitlines() if ': error: ' in line]
+    assert proc.returncode == 2, err
+    assert 'Traceback' not in err, err
+    return lines[-1]
+
+
+def test_bad_input_is_named(ros_env: dict[str, str], tmp_path: Path) -> None:
+    with socket.socket() as taken:
+        taken.bind(('127.0.0.1', 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        line = _one_line_error(_cli('run', 'utm', '--duration-s', '1', '--live', '--live-port', str(port), env=ros_env))
+        assert f'cannot serve the live view on 127.0.0.1:{port}' in line, line
+    node = subprocess.Popen(
+        [sys.executable, '-m', 'piezo_bench.nodes.live_view', '--ros-args', '-p', 'topics:=[/stack/force,/nope]'],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert _one_line_error(node) == 'live_view: error: parameter topics: not frame topics of the bench: /nope'
+    from piezo_bench.bag import SplitBagWriter
+
+    empty = SplitBagWriter(tmp_path / 'empty')
+    empty.close()
+    line = _one_line_error(_cli('export', str(tmp_path / 'empty'), '--foxglove', str(tmp_path / 'x.mcap'), env=ros_env))
+    assert line.startswith(f'piezo-bench: error: {tmp_path / "empty"}: records no frames of the bench'), line
+    line = _one_line_error(_cli('run', 'road', '--engine', 'inprocess', '--live', env=ros_env))
+    assert line == 'piezo-bench: error: --live is a node of the node bench: it needs --engine nodes'
+
+
+def test_the_shipped_layout_plots_channels_the_live_view_serves() -> None:
+    layout = json.loads((REPO / 'config' / 'foxglove_layout.json').read_text())
+    channels = schemas(DEFAULT_TOPICS)
+
+    def leaves(tree: Any) -> list[str]:
+        return [tree] if isinstance(tree, str) else leaves(tree['first']) + leaves(tree['second'])
+
+    assert sorted(leaves(layout['layout'])) == sorted(layout['configById'])
+    for panel in layout['configById'].values():
+        paths = [p['value'] for p in panel['paths']] + ([panel['xAxisPath']['value']] if 'xAxisPath' in panel else [])
+        for path in paths:
+            channel, _, field = path.rpartition('.')
+            assert field in channels[channel]['properties'], path
+    plotted = {p['value'] for panel in layout['configById'].values() for p in panel['paths']}
+    for wanted in ('/stack/force.force_N', '/stack/motion.displacement_m', '/stack/voltage.voltage_V',
+                   '/load/current.current_A', '/view/hysteresis.voltage_V', '/view/efficiency.eta_NP'):  # fmt: skip
+        assert wanted in plotted
+
+
+@pytest.mark.parametrize('topic', DEFAULT_TOPICS)
+def test_every_contract_channel_is_in_its_schema(topic: str) -> None:
+    from piezo_bench.contract import TOPICS
+
+    properties = json_schema(topic)['properties']
+    assert {c.name: c.unit for c in TOPICS[topic].channels} == {
+        k: v['description'] for k, v in properties.items() if k != 'sim_time_s'
+    }
