@@ -19,6 +19,7 @@ spares the nodes and the recorder the Python message objects.
 from __future__ import annotations
 
 import array
+import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -85,6 +86,17 @@ class Frame:
         return cls(sequence, t0_s, period_s, names, values)
 
 
+def _header(sequence: float, t0_s: float, period_s: float) -> tuple[int, float, float]:
+    """A frame's header as numbers: a whole sequence number >= 0, a finite time and period."""
+    if not (math.isfinite(sequence) and sequence >= 0 and sequence == int(sequence)):
+        msg = f'frame sequence number {sequence!r} is not a whole number >= 0'
+        raise FrameError(msg)
+    if not (math.isfinite(t0_s) and math.isfinite(period_s)):
+        msg = f'frame time {t0_s!r} s or period {period_s!r} s is not a finite number'
+        raise FrameError(msg)
+    return int(sequence), float(t0_s), float(period_s)
+
+
 def encode_into(msg: Any, frame: Frame, dimension_type: type) -> Any:
     """Fill a ``Float64MultiArray`` ``msg`` with ``frame``; ``dimension_type`` is ``MultiArrayDimension``."""
     n_channels, n_samples = frame.values.shape
@@ -117,10 +129,11 @@ def decode(msg: Any) -> Frame:
     if len(channels) != n_channels:
         msg_text = f'frame names {len(channels)} channels, layout says {n_channels}'
         raise FrameError(msg_text)
+    sequence, t0_s, period_s = _header(data[0], data[1], data[2])
     return Frame(
-        sequence=int(data[0]),
-        t0_s=float(data[1]),
-        period_s=float(data[2]),
+        sequence=sequence,
+        t0_s=t0_s,
+        period_s=period_s,
         channels=channels,
         values=data[HEADER_LENGTH:].reshape(n_channels, n_samples).copy(),
     )
@@ -245,8 +258,7 @@ def _known_layout(body: memoryview) -> tuple[tuple[str, ...], int, int] | None:
 def frame_header(raw: bytes | memoryview) -> tuple[int, float, float]:
     """``(sequence, t0_s, period_s)`` of a serialized frame, without decoding its samples."""
     body, _, _, offset = _cdr_layout(raw)
-    sequence, t0_s, period_s = struct.unpack_from('<3d', body, offset)
-    return int(sequence), float(t0_s), float(period_s)
+    return _header(*struct.unpack_from('<3d', body, offset))
 
 
 def decode_cdr(raw: bytes | memoryview) -> Frame:
@@ -254,10 +266,11 @@ def decode_cdr(raw: bytes | memoryview) -> Frame:
     body, channels, n_samples, offset = _cdr_layout(raw)
     count = HEADER_LENGTH + len(channels) * n_samples
     values = np.frombuffer(body, dtype='<f8', count=count, offset=offset).astype(np.float64)
+    sequence, t0_s, period_s = _header(values[0], values[1], values[2])
     return Frame(
-        sequence=int(values[0]),
-        t0_s=float(values[1]),
-        period_s=float(values[2]),
+        sequence=sequence,
+        t0_s=t0_s,
+        period_s=period_s,
         channels=channels,
         values=values[HEADER_LENGTH:].reshape(len(channels), n_samples),
     )

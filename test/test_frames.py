@@ -71,3 +71,15 @@ def test_a_layout_seen_before_is_still_checked_and_never_mistaken_for_another() 
     assert frame_header(encode_cdr(second)) == (2, 0.2, 1e-3)
     with pytest.raises(FrameError, match='names 2 channels but holds 1'):
         encode_cdr(Frame(3, 0.3, 1e-3, ('a', 'b'), np.zeros((1, 4))))  # two names, one channel
+
+
+def test_a_header_that_is_not_numbers_is_a_frame_error() -> None:
+    """A NaN or fractional sequence number, or a non-finite time, is refused as a frame, not a crash."""
+    good = Frame.of(3, 0.3, 1e-3, x=np.zeros(4))
+    for sequence, t0 in ((float('nan'), 0.3), (2.5, 0.3), (-1.0, 0.3), (3.0, float('inf'))):
+        raw = encode_cdr(Frame(sequence, t0, 1e-3, good.channels, good.values))  # type: ignore[arg-type]
+        with pytest.raises(FrameError):
+            decode_cdr(raw)
+        with pytest.raises(FrameError):
+            frame_header(raw)
+    assert decode_cdr(encode_cdr(good)).sequence == 3
