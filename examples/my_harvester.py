@@ -26,12 +26,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import Float64, Float64MultiArray
 
 from piezo_bench.contract import TOPICS, qos_spec
-from piezo_bench.frames import Frame, decode_cdr, encode_cdr
+from piezo_bench.frames import CREDIT_WINDOW_FRAMES, Frame, decode_cdr, encode_cdr
 
 
 def qos(topic: str) -> QoSProfile:
-    """The QoS the contract gives ``topic`` (frame topics: the bench's credit window of 256)."""
-    spec = qos_spec(TOPICS[topic].qos, window=256)
+    """The QoS the contract gives ``topic`` (frame topics: kept for the bench's credit window)."""
+    spec = qos_spec(TOPICS[topic].qos, window=CREDIT_WINDOW_FRAMES)
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=spec.depth,

@@ -19,7 +19,6 @@ or its runs started is stopped, by its PID, when the test ends, passed or failed
 
 from __future__ import annotations
 
-import importlib
 import os
 import random
 import signal
@@ -83,6 +82,7 @@ class Bench:
         self._runs = 0
         self._context: Any = None
         self._node: Any = None
+        self._publishers: dict[str, Any] = {}
 
     # runs -------------------------------------------------------------------------------
     def _runner(
@@ -133,11 +133,16 @@ class Bench:
 
         runner, config = self._runner(scenario, list(external), options, bag)
         commands = external if isinstance(external, Mapping) else {}
-        for name, command in commands.items():
+        started = [
             self.start([*command, *runner.external_arguments(name)], log_name=name)
+            for name, command in commands.items()
+        ]
 
         def go() -> dict[str, Any]:
-            outcome = runner.run()
+            try:
+                outcome = runner.run()
+            finally:
+                _stop(started)  # an outside node belongs to its run: the next run must not meet it
             return json_safe(node_run_report(config, outcome, bag))  # type: ignore[no-any-return]
 
         if wait:
@@ -176,11 +181,13 @@ class Bench:
         """The first message on ``topic`` (a latched one's last), with the contract's QoS."""
         from rclpy.executors import SingleThreadedExecutor
 
-        from .nodes.qos import topic_qos
+        from .contract import TOPICS
+        from .nodes.qos import message_class, topic_qos
 
         node = self._rclpy_node()
         got: list[Any] = []
-        sub = node.create_subscription(msg_type or _message_class(topic), topic, got.append, topic_qos(topic))
+        kind = msg_type or message_class(TOPICS[topic].msg_type)
+        sub = node.create_subscription(kind, topic, got.append, topic_qos(topic))
         executor = SingleThreadedExecutor(context=self._context)
         executor.add_node(node)
         try:
@@ -200,8 +207,9 @@ class Bench:
         """Publish ``message`` on ``topic`` with the contract's QoS (latched topics keep it)."""
         from .nodes.qos import topic_qos
 
-        node = self._rclpy_node()
-        node.create_publisher(type(message), topic, topic_qos(topic)).publish(message)
+        if topic not in self._publishers:
+            self._publishers[topic] = self._rclpy_node().create_publisher(type(message), topic, topic_qos(topic))
+        self._publishers[topic].publish(message)
 
     # the end ----------------------------------------------------------------------------
     def close(self) -> None:
@@ -212,15 +220,7 @@ class Bench:
             run.join(60.0)
         for runner in self.runners:
             runner.stop_all()
-        for proc in self.processes:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        for proc in self.processes:
-            try:
-                proc.wait(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=10.0)
+        _stop(self.processes)
         if self._context is not None:
             import rclpy
 
@@ -228,11 +228,17 @@ class Bench:
             rclpy.try_shutdown(context=self._context)
 
 
-def _message_class(topic: str) -> Any:
-    from .contract import TOPICS
-
-    package, _, name = TOPICS[topic].msg_type.split('/')
-    return getattr(importlib.import_module(f'{package}.msg'), name)
+def _stop(processes: list[subprocess.Popen[bytes]]) -> None:
+    """SIGINT each process still running, then SIGKILL what has not ended 10 s later; reap all."""
+    for proc in processes:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    for proc in processes:
+        try:
+            proc.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10.0)
 
 
 @pytest.fixture
