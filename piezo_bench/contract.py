@@ -37,8 +37,10 @@ __all__ = [
 #: How a topic is delivered. ``frame``: every frame of the run, reliable, kept for a late
 #: reader (transient-local, at least twice the credit window); ``latched``: one message,
 #: kept for a late reader; ``event``: reliable, not kept (the runner's plumbing); ``stream``:
-#: reliable, not kept, ROS's default depth of 10 (``/clock``, ``/efficiency``).
-QosClass = Literal['frame', 'latched', 'event', 'stream']
+#: reliable, not kept, ROS's default depth of 10 (``/clock``, ``/efficiency``); ``viewer``: a
+#: reader's best-effort, volatile subscription to frames (the live view), which no writer
+#: waits for nor keeps history for.
+QosClass = Literal['frame', 'latched', 'event', 'stream', 'viewer']
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,8 @@ def qos_spec(qos: QosClass, window: int) -> QosSpec:
         return QosSpec(depth=1, transient_local=True)
     if qos == 'event':
         return QosSpec(depth=64, transient_local=False)
+    if qos == 'viewer':
+        return QosSpec(depth=64, transient_local=False, reliable=False)
     return QosSpec(depth=10, transient_local=False)
 
 
@@ -95,7 +99,7 @@ class Topic:
 #: The nodes that own sim time and emit the frames everything else follows.
 SOURCE_NODES = ('road_generator', 'utm', 'player')
 _EVERY_NODE = ('road_generator', 'utm', 'player', 'quarter_car', 'transducer', 'harvester', 'daq')
-_ALL = (*_EVERY_NODE, 'efficiency_monitor', 'recorder')
+_ALL = (*_EVERY_NODE, 'efficiency_monitor', 'recorder', 'live_view')
 _MULTI = 'std_msgs/msg/Float64MultiArray'
 
 _TOPIC_LIST = (

@@ -35,6 +35,7 @@ __all__ = [
     'HysteresisLoop',
     'decimation',
     'efficiency_sample',
+    'foxglove_channel',
     'json_schema',
     'samples',
     'schema_json',
@@ -120,17 +121,17 @@ class HysteresisLoop:
         self.charge_c = 0.0
         self._last_current: float | None = None
 
-    def add(self, voltage: Frame, current: Frame, step: int) -> list[tuple[int, bytes]]:
-        """The decimated loop samples of one pair of frames of the same sequence number."""
+    def add(self, voltage: Frame, current: Frame) -> Frame:
+        """The loop's frame (``voltage_V``, ``charge_C``) of one pair of frames of the same sequence
+        number; frames must come in order (a lost one offsets the charge from there on)."""
         i = current.channel('current_A')
-        if i.size == 0:
-            return []
         previous = i[0] if self._last_current is None else self._last_current
+        if i.size == 0:
+            return Frame(voltage.sequence, voltage.t0_s, voltage.period_s, ('voltage_V', 'charge_C'), np.zeros((2, 0)))
         charge = self.charge_c + np.cumsum(0.5 * (np.concatenate([[previous], i[:-1]]) + i) * current.period_s)
         self.charge_c, self._last_current = float(charge[-1]), float(i[-1])
-        pair = Frame(voltage.sequence, voltage.t0_s, voltage.period_s, ('voltage_V', 'charge_C'),
+        return Frame(voltage.sequence, voltage.t0_s, voltage.period_s, ('voltage_V', 'charge_C'),
                      np.vstack([voltage.channel('voltage_V'), charge]))  # fmt: skip
-        return samples(pair, step)
 
 
 def efficiency_sample(values: dict[str, str]) -> tuple[int, bytes] | None:
@@ -149,3 +150,11 @@ def efficiency_sample(values: dict[str, str]) -> tuple[int, bytes] | None:
 def schema_json(channel: str) -> bytes:
     """The schema as the bytes a Foxglove channel carries."""
     return json.dumps(json_schema(channel)).encode()
+
+
+def foxglove_channel(name: str, context: Any = None) -> Any:
+    """A foxglove SDK channel of JSON messages for the view channel ``name`` (imports the SDK)."""
+    import foxglove
+
+    schema = foxglove.Schema(name=name.strip('/').replace('/', '.'), encoding='jsonschema', data=schema_json(name))
+    return foxglove.Channel(name, schema=schema, message_encoding='json', context=context)

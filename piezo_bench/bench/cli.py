@@ -236,6 +236,9 @@ def _command_export(args: argparse.Namespace) -> int:
     if args.csv is None and args.foxglove is None:
         msg = 'export needs --csv FILE or --foxglove FILE.mcap (or both)'
         raise ParameterError(msg)
+    if args.display_rate_hz is not None and args.foxglove is None:
+        msg = '--display-rate-hz thins the --foxglove export: give --foxglove FILE.mcap too'
+        raise ParameterError(msg)
     if args.display_rate_hz is not None and not args.display_rate_hz > 0:
         msg = f'--display-rate-hz must be > 0, got {args.display_rate_hz}'
         raise ParameterError(msg)

@@ -21,17 +21,12 @@ from ..foxglove_view import (
     HysteresisLoop,
     decimation,
     efficiency_sample,
+    foxglove_channel,
     samples,
-    schema_json,
     schemas,
 )
 
 __all__ = ['export_foxglove']
-
-
-def _channel(foxglove: Any, context: Any, name: str) -> Any:
-    schema = foxglove.Schema(name=name.strip('/').replace('/', '.'), encoding='jsonschema', data=schema_json(name))
-    return foxglove.Channel(name, schema=schema, message_encoding='json', context=context)
 
 
 def export_foxglove(bag: Path, out: Path, display_rate_hz: float | None = None) -> dict[str, int]:
@@ -47,10 +42,15 @@ def export_foxglove(bag: Path, out: Path, display_rate_hz: float | None = None) 
     import foxglove
 
     context = foxglove.Context()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    writer = foxglove.open_mcap(str(out), context=context)
-    channels = {name: _channel(foxglove, context, name) for name in schemas(topics)}
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        writer = foxglove.open_mcap(str(out), context=context)
+    except Exception as exc:  # OSError, or the SDK's own error for a file it cannot create
+        msg = f'{out}: cannot write the MCAP file ({exc})'
+        raise InputFileError(msg) from None
+    channels = {name: foxglove_channel(name, context) for name in schemas(topics)}
     counts = dict.fromkeys(channels, 0)
+    complete = False
 
     def log(name: str, log_time: int, message: bytes) -> None:
         channels[name].log(message, log_time=log_time)
@@ -66,11 +66,14 @@ def export_foxglove(bag: Path, out: Path, display_rate_hz: float | None = None) 
             loop = HysteresisLoop()
             for voltage, current in zip(frames['/stack/voltage'], frames['/load/current'], strict=False):
                 step = 1 if display_rate_hz is None else decimation(voltage.period_s, display_rate_hz)
-                for log_time, message in loop.add(voltage, current, step):
+                for log_time, message in samples(loop.add(voltage, current), step):
                     log(HYSTERESIS_CHANNEL, log_time, message)
         _export_efficiency(bag, log)
+        complete = True
     finally:
         writer.close()
+        if not complete:
+            out.unlink(missing_ok=True)  # no half-written file that a second try would refuse
     return counts
 
 
@@ -91,5 +94,8 @@ def _export_efficiency(bag: Path, log: Any) -> None:
                 if sample is not None:
                     last_ns = max(last_ns, sample[0])
                     log(EFFICIENCY_CHANNEL, *sample)
+    except Exception as exc:  # a truncated storage file surfaces here, as in read_frame_topics
+        msg = f'{bag}: cannot be read to the end ({exc})'
+        raise BagError(msg) from exc
     finally:
         reader.close()

@@ -118,6 +118,7 @@ class BenchRunner:
         self.sample_rate_hz = sample_rate_hz
         self.nodes: list[NodeProcess] = []
         self.started_at: float | None = None  # when the source got the go signal
+        self._observers_lost: list[str] = []  # observer nodes that ended before the run did
         self._stop_signal: int | None = None
 
     # ---------------------------------------------------------------------------------------
@@ -294,7 +295,14 @@ class BenchRunner:
             f'(stacks in {self._node(name).log_path})'
             for name in hung
         ]
-        bad = {name: code for name, code in codes.items() if code not in (0, None) and name not in hung}
+        failed = {name: code for name, code in codes.items() if code not in (0, None) and name not in hung}
+        warnings += [
+            f'node {name} ({"exited with status " + str(failed.get(name)) if name in failed else "ended"}) '
+            f'stopped watching; the run does not depend on it:\n{self._node(name).log_tail()}'
+            for name in OBSERVERS
+            if name in failed or name in self._observers_lost
+        ]
+        bad = {name: code for name, code in failed.items() if name not in OBSERVERS}
         if bad:
             name, code = next(iter(bad.items()))
             msg = f'node {name} exited with status {code} at shutdown:\n{self._node(name).log_tail()}'
@@ -316,6 +324,11 @@ class BenchRunner:
     def _check_alive(self) -> None:
         for node in self.nodes:
             code = node.exit_code()
+            if code is not None and node.name in OBSERVERS and self.started_at is not None:
+                # once the run goes nothing depends on it (one that cannot start fails the run)
+                if node.name not in self._observers_lost:
+                    self._observers_lost.append(node.name)
+                continue
             if code is not None:
                 tail = node.log_tail()
                 msg = f'node {node.name} (pid {node.pid}) exited with status {code}' + (f':\n{tail}' if tail else '')

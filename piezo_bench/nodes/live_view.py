@@ -11,11 +11,12 @@ Open ``ws://HOST:PORT`` in Foxglove (or Lichtblick) with ``config/foxglove_layou
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String
 
 from ..foxglove_view import (
@@ -27,25 +28,17 @@ from ..foxglove_view import (
     HysteresisLoop,
     decimation,
     efficiency_sample,
+    foxglove_channel,
     samples,
-    schema_json,
     schemas,
 )
 from ..frames import Frame, decode_cdr
 from .bench_node import BenchNode
 from .lifecycle import run_node
 from .parameters import NodeStartupError
-from .qos import topic_qos
+from .qos import qos_profile, topic_qos
 
 __all__ = ['LiveViewNode', 'main']
-
-#: best-effort, volatile: the writers never wait for this reader nor keep history for it
-_VIEWER_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=64,
-    reliability=ReliabilityPolicy.BEST_EFFORT,
-    durability=DurabilityPolicy.VOLATILE,
-)
 
 
 class LiveViewNode(BenchNode):
@@ -74,40 +67,46 @@ class LiveViewNode(BenchNode):
             )
         except Exception as exc:  # the SDK raises its own error for a port in use or a bad host
             raise NodeStartupError(f'cannot serve the live view on {host}:{port}: {exc}') from None
-        self._budget = {name: _Budget(self.max_rate_hz) for name in self.view}
-        self.channels = {
-            name: foxglove.Channel(
-                name, schema=foxglove.Schema(name=name.strip('/').replace('/', '.'), encoding='jsonschema',
-                                             data=schema_json(name)), message_encoding='json')
-            for name in self.view
-        }  # fmt: skip
+        self._thinning = {name: _Thinning(self.max_rate_hz) for name in self.view}
+        self.channels = {name: foxglove_channel(name) for name in self.view}
         self.get_logger().info(f'live view on ws://{host}:{port} ({", ".join(self.view)})')
         self._loop = HysteresisLoop() if HYSTERESIS_CHANNEL in self.view else None
         self._pending: dict[str, dict[int, Frame]] = {'/stack/voltage': {}, '/load/current': {}}
         self._latest: dict[str, int] = {}
+        self._loop_next = 0
         self._sim_time_ns = 0
-        for topic in topics:
-            self.subscribe_serialized(Float64MultiArray, topic, self._on_frame(topic), _VIEWER_QOS, polled=True)
-        self.create_subscription(DiagnosticArray, '/efficiency', self._on_efficiency, topic_qos('/efficiency'))
+        viewer = qos_profile('viewer')
+        for topic in topics:  # ready once every one has a publisher: the view misses no start
+            self._inputs.append(
+                self.subscribe_serialized(Float64MultiArray, topic, self._on_frame(topic), viewer, polled=True)
+            )
+        self.subscribe_serialized(
+            DiagnosticArray, '/efficiency', self._on_efficiency, topic_qos('/efficiency'), polled=True
+        )
         self.create_subscription(String, REPORT_CHANNEL, self._on_report, topic_qos(REPORT_CHANNEL))
 
     def _on_frame(self, topic: str) -> Any:
         def on_message(raw: bytes) -> None:
             frame = decode_cdr(raw)
-            step = decimation(frame.period_s, self.display_rate_hz)
-            self._log(topic, samples(frame, step))
+            self._log(topic, frame)
             self._advance_time(frame)
             if self._loop is not None and topic in self._pending:
-                self._join_loop(topic, frame, step)
+                self._join_loop(topic, frame)
 
         return on_message
 
-    def _join_loop(self, topic: str, frame: Frame, step: int) -> None:
+    def _join_loop(self, topic: str, frame: Frame) -> None:
         assert self._loop is not None
         self._pending[topic][frame.sequence] = frame
         voltage, current = self._pending['/stack/voltage'], self._pending['/load/current']
         for sequence in sorted(set(voltage) & set(current)):
-            self._log(HYSTERESIS_CHANNEL, self._loop.add(voltage.pop(sequence), current.pop(sequence), step))
+            if sequence != self._loop_next:
+                self.get_logger().warning(
+                    f'frames {self._loop_next}-{sequence - 1} of /stack/voltage or /load/current did not reach the '
+                    "live view (best effort): the hysteresis loop's charge axis is offset from here on"
+                )
+            self._loop_next = sequence + 1
+            self._log(HYSTERESIS_CHANNEL, self._loop.add(voltage.pop(sequence), current.pop(sequence)))
         self._latest[topic] = frame.sequence
         if len(self._latest) == 2:  # a frame whose twin was lost on the way (best effort) is not waited for
             passed = min(self._latest.values())
@@ -115,12 +114,15 @@ class LiveViewNode(BenchNode):
                 for stale in [k for k in pending if k < passed]:
                     del pending[stale]
 
-    def _log(self, name: str, messages: list[tuple[int, bytes]]) -> None:
-        """Send what the channel's wall-clock budget allows to whoever subscribed; drop the rest."""
+    def _log(self, name: str, frame: Frame) -> None:
+        """Send a frame's display samples to whoever subscribed the channel, thinned to its budget."""
         channel = self.channels[name].base  # the SDK's own log(): JSON bytes, no re-encoding
         if not channel.has_sinks():
-            return
-        for log_time, message in messages[: self._budget[name].take(len(messages))]:
+            return  # nobody watches: nothing is built
+        thinning = self._thinning[name]
+        step = thinning.step(decimation(frame.period_s, self.display_rate_hz), frame.n_samples)
+        messages = samples(frame, step)
+        for log_time, message in messages[: thinning.take(len(messages))]:
             channel.log(message, log_time, None)
 
     def _advance_time(self, frame: Frame) -> None:
@@ -129,11 +131,14 @@ class LiveViewNode(BenchNode):
             self._sim_time_ns = end
             self.server.broadcast_time(end)
 
-    def _on_efficiency(self, msg: DiagnosticArray) -> None:
-        for status in msg.status:
+    def _on_efficiency(self, raw: bytes) -> None:
+        channel = self.channels[EFFICIENCY_CHANNEL].base
+        if not channel.has_sinks():
+            return
+        for status in deserialize_message(raw, DiagnosticArray).status:
             sample = efficiency_sample({kv.key: kv.value for kv in status.values})
             if sample is not None:
-                self._log(EFFICIENCY_CHANNEL, [sample])
+                channel.log(sample[1], sample[0], None)
 
     def _on_report(self, msg: String) -> None:
         self.channels[REPORT_CHANNEL].log(msg.data.encode(), log_time=self._sim_time_ns)  # once: never dropped
@@ -143,20 +148,35 @@ class LiveViewNode(BenchNode):
         self.server.stop()
 
 
-class _Budget:
-    """A token bucket: at most ``rate_hz`` messages a second of wall time, a fifth of a second's worth at once."""
+class _Thinning:
+    """How sparsely a channel's samples go out. At least every ``step``-th sample of sim time;
+    when the run goes so fast that more than ``rate_hz`` a second of wall time would go out,
+    evenly more sparsely (measured over a quarter second); a token bucket of a fifth of a
+    second's worth catches what is left of the bursts (frames come several to a poll)."""
 
     def __init__(self, rate_hz: float) -> None:
         self.rate_hz = rate_hz
-        self.tokens = rate_hz / 5.0
-        self.last = time.monotonic()
+        self.factor = 1
+        self._since = time.monotonic()
+        self._samples = 0
+        self._tokens = rate_hz / 5.0
+        self._last = self._since
+
+    def step(self, base_step: int, n_samples: int) -> int:
+        now = time.monotonic()
+        self._samples += n_samples
+        if now - self._since >= 0.25:
+            wanted = self._samples / base_step / (now - self._since)  # messages a second at base_step
+            self.factor = max(1, math.ceil(wanted / self.rate_hz))
+            self._since, self._samples = now, 0
+        return base_step * self.factor
 
     def take(self, wanted: int) -> int:
         now = time.monotonic()
-        self.tokens = min(self.rate_hz / 5.0, self.tokens + (now - self.last) * self.rate_hz)
-        self.last = now
-        granted = min(wanted, int(self.tokens))
-        self.tokens -= granted
+        self._tokens = min(self.rate_hz / 5.0, self._tokens + (now - self._last) * self.rate_hz)
+        self._last = now
+        granted = min(wanted, int(self._tokens))
+        self._tokens -= granted
         return granted
 
 

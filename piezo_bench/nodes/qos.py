@@ -1,13 +1,16 @@
-"""rclpy QoS profiles of the topic contract's QoS classes (see `piezo_bench.contract.qos_spec`)."""
+"""The topic contract in rclpy's terms: QoS profiles of its classes, message classes of its types."""
 
 from __future__ import annotations
+
+import importlib
+from typing import Any
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..contract import TOPICS, QosClass, qos_spec
 from ..frames import CREDIT_WINDOW_FRAMES
 
-__all__ = ['event_qos', 'frame_qos', 'latched_qos', 'qos_profile', 'topic_qos']
+__all__ = ['frame_qos', 'latched_qos', 'message_class', 'qos_profile', 'topic_qos']
 
 
 def qos_profile(qos: QosClass, window: int = CREDIT_WINDOW_FRAMES) -> QoSProfile:
@@ -35,6 +38,7 @@ def latched_qos() -> QoSProfile:
     return qos_profile('latched')
 
 
-def event_qos() -> QoSProfile:
-    """Reliable, volatile, 64 deep: the runner's plumbing (credits, heartbeats)."""
-    return qos_profile('event')
+def message_class(msg_type: str) -> Any:
+    """The rclpy message class of ``pkg/msg/Name`` (a topic's ``msg_type`` in the contract)."""
+    package, _, name = msg_type.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)

@@ -9,7 +9,6 @@ readable; SIGINT, SIGTERM or an error in this node close the bag cleanly.
 
 from __future__ import annotations
 
-import importlib
 import json
 from typing import Any
 
@@ -23,17 +22,11 @@ from ..frames import FrameError, frame_header
 from .bench_node import BenchNode
 from .lifecycle import run_node
 from .parameters import NodeStartupError
-from .qos import qos_profile
+from .qos import message_class, qos_profile
 
 __all__ = ['RecorderNode', 'main']
 
 _INFINITE = QosTime(sec=2147483647, nsec=4294967295)
-
-
-def _message_class(msg_type: str) -> Any:
-    """The rclpy message class of ``pkg/msg/Name``."""
-    package, _, name = msg_type.split('/')
-    return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
 def _bag_qos(spec: QosSpec) -> list[Qos]:
@@ -90,7 +83,7 @@ class RecorderNode(BenchNode):
             # waiting frames first, so that it goes into the bag after them, as it was sent
             polled = topic in self.credit_topics
             qos = qos_profile(spec.qos, self.window)
-            sub = self.subscribe_serialized(_message_class(spec.msg_type), topic, callback, qos, polled=polled)
+            sub = self.subscribe_serialized(message_class(spec.msg_type), topic, callback, qos, polled=polled)
             if polled:
                 self._inputs.append(sub)
 
