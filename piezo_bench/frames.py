@@ -86,6 +86,12 @@ class Frame:
         return cls(sequence, t0_s, period_s, names, values)
 
 
+def _frame(block: FloatArray, channels: tuple[str, ...], n_samples: int) -> Frame:
+    """The frame of a decoded block ``[sequence, t0_s, period_s, samples...]`` (its header checked)."""
+    sequence, t0_s, period_s = _header(block[0], block[1], block[2])
+    return Frame(sequence, t0_s, period_s, channels, block[HEADER_LENGTH:].reshape(len(channels), n_samples))
+
+
 def _header(sequence: float, t0_s: float, period_s: float) -> tuple[int, float, float]:
     """A frame's header as numbers: a whole sequence number >= 0, a finite time and period."""
     if not (math.isfinite(sequence) and sequence >= 0 and sequence == int(sequence)):
@@ -129,14 +135,7 @@ def decode(msg: Any) -> Frame:
     if len(channels) != n_channels:
         msg_text = f'frame names {len(channels)} channels, layout says {n_channels}'
         raise FrameError(msg_text)
-    sequence, t0_s, period_s = _header(data[0], data[1], data[2])
-    return Frame(
-        sequence=sequence,
-        t0_s=t0_s,
-        period_s=period_s,
-        channels=channels,
-        values=data[HEADER_LENGTH:].reshape(n_channels, n_samples).copy(),
-    )
+    return _frame(data.copy(), channels, n_samples)
 
 
 _CDR_HEADER = b'\x00\x01\x00\x00'  # CDR, little endian
@@ -266,14 +265,7 @@ def decode_cdr(raw: bytes | memoryview) -> Frame:
     body, channels, n_samples, offset = _cdr_layout(raw)
     count = HEADER_LENGTH + len(channels) * n_samples
     values = np.frombuffer(body, dtype='<f8', count=count, offset=offset).astype(np.float64)
-    sequence, t0_s, period_s = _header(values[0], values[1], values[2])
-    return Frame(
-        sequence=sequence,
-        t0_s=t0_s,
-        period_s=period_s,
-        channels=channels,
-        values=values[HEADER_LENGTH:].reshape(len(channels), n_samples),
-    )
+    return _frame(values, channels, n_samples)
 
 
 class FrameJoiner:
