@@ -141,6 +141,11 @@ class BenchNode(Node):
         """Take every message waiting on the polled subscriptions and handle it."""
         self._polled.take_all()
 
+    def take_everything(self) -> None:
+        """Take every message waiting for this node, polled or not (a recorder that stops)."""
+        self.take_polled()
+        self._polled.drain(list(self.subscriptions))
+
     def destroy_node(self) -> None:
         self._polled.destroy()
         super().destroy_node()

@@ -94,6 +94,21 @@ class PolledSubscriptions:
                     break
                 sub.callback(taken[0])
 
+    def drain(self, subscriptions: list[Subscription]) -> None:
+        """Take what waits on ordinary (executor-driven) ``subscriptions`` too, in order, and hand it
+        to their callbacks: a node that stops takes what was sent before the stop. Needs the fast
+        path's take; with the fallback, what the executor has not delivered stays untaken."""
+        if not self.private_api:
+            return
+        for sub in subscriptions:
+            handle = sub.handle
+            while True:
+                with handle:
+                    taken = handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                sub.callback(taken[0])
+
     def destroy(self) -> None:
         """Destroy every polled subscription (before the node itself)."""
         for sub in self._subscriptions:

@@ -143,9 +143,9 @@ class RecorderNode(BenchNode):
                 self.beat_now()  # everything is in the bag: the runner waits for this heartbeat
 
     def close(self) -> None:
-        # what arrived before the stop but waits for the next poll goes into the bag too
+        # what arrived before the stop but waits for a poll or the executor goes into the bag too
         try:
-            self.take_polled()
+            self.take_everything()
         finally:
             self.bag.close()
         self.get_logger().info(f'bag closed: {self.bag.path}')
