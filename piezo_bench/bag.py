@@ -131,7 +131,11 @@ class SplitBagWriter:
         if self.path.exists():
             msg = f'{self.path}: exists already; not overwriting a bag'
             raise BagError(msg)
-        self.path.mkdir(parents=True)
+        try:
+            self.path.mkdir(parents=True)
+        except OSError as exc:
+            msg = f'{self.path}: cannot create the bag folder ({exc.strerror or exc})'
+            raise BagError(msg) from None
 
     def add_topic(self, name: str, msgtype: str, qos: list[Qos]) -> None:
         if msgtype not in jazzy_typestore().types:

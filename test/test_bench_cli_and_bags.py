@@ -44,6 +44,8 @@ def _cli(*args: str, env: dict[str, str] | None = None, timeout: float = 300) ->
         (['run', 'road', '--speed-kmh', '-5'], 'speed_kmh must be > 0, got -5.0'),
         (['run', 'utm', '--force-kn', '40'], 'force_kn must lie in [0, 25] kN'),
         (['run', 'utm', '--frequency-hz', '0'], 'frequency_hz must be > 0, got 0.0'),
+        (['run', 'utm', '--bag', '/proc/x'], '/proc/x: cannot create the bag folder'),
+        (['run', 'road', '--engine', 'inprocess', '--bag', '/proc/x/y'], '/proc/x/y: cannot create the bag folder'),
     ],
 )
 def test_bad_input_gives_a_one_line_error(args: list[str], needle: str) -> None:

@@ -289,10 +289,19 @@ def _progress_bar(fraction: float) -> None:
 
 
 def _refuse_existing_bag(bag: Path | None) -> None:
-    """Fail before anything runs if the bag to write exists: a bag is never overwritten."""
-    if bag is not None and bag.exists():
+    """Fail before anything runs if the bag to write exists (a bag is never overwritten) or
+    cannot be made there; the folder is made and removed again to find out."""
+    if bag is None:
+        return
+    if bag.exists():
         msg = f'{bag}: exists already; not overwriting a bag'
         raise InputFileError(msg)
+    try:
+        bag.mkdir(parents=True)
+        bag.rmdir()
+    except OSError as exc:
+        msg = f'{bag}: cannot create the bag folder ({exc.strerror or exc})'
+        raise InputFileError(msg) from None
 
 
 def _add_live_options(parser: argparse.ArgumentParser) -> None:
