@@ -350,3 +350,18 @@ def test_a_users_bench_test_passes_from_the_wheel(
     command = [str(wheel_install.python), '-m', 'pytest', '-q', '-p', 'no:cacheprovider', 'test_with_bench.py']
     done = _run(command, cwd=tmp_path, env=env, timeout=600)
     assert '2 passed' in done.stdout, done.stdout
+
+
+def test_after_compile_kernels_no_run_compiles_anything(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """What scripts/setup.sh does last: afterwards neither engine nor any node adds a kernel to numba's cache."""
+    source = _copy_checkout(tmp_path / 'source')
+    env = {**ros_env, 'PYTHONPATH': str(source), 'HOME': str(tmp_path)}
+    python = [sys.executable, '-c']
+    _run([*python, 'from piezo_bench.core import compile_kernels; compile_kernels()'], cwd=source, env=env)
+    cache = source / PACKAGE / 'core' / '__pycache__'
+    compiled = _cache_files(cache)
+    assert any(name.endswith('.nbi') for name in compiled)
+    cli = [sys.executable, '-m', 'piezo_bench.bench.cli', 'run']
+    for run in (['road', '--duration-s', '2'], ['utm', '--duration-s', '1'], ['road', '--engine', 'inprocess']):
+        _run([*cli, *run], cwd=source, env=env, timeout=300)
+    assert _cache_files(cache) == compiled  # no kernel compiled, no index rewritten

@@ -54,6 +54,7 @@ _EXPORTS: dict[str, str] = {
     'simulate_utm': 'engine',
     'spatial_psd': 'road',
     'warm_up_kernels': 'stepping',
+    'compile_kernels': 'stepping',
 }
 
 
@@ -97,7 +98,7 @@ if TYPE_CHECKING:
     )
     from .quarter_car import QuarterCarPlant, StackLaw, build_road_model, residual_force, rigid_stack_transfer
     from .road import ProfileRoad, RoadFrame, RoadGenerator, iso8608_psd, spatial_psd
-    from .stepping import ENERGY_FLOWS, CoupledModel, StepFrame, StepSimulator, warm_up_kernels
+    from .stepping import ENERGY_FLOWS, CoupledModel, StepFrame, StepSimulator, compile_kernels, warm_up_kernels
     from .transducer import build_force_driven_model
     from .utm import ProfileExcitation, SineExcitation, StepExcitation
 
@@ -135,6 +136,7 @@ __all__ = [
     'TransducerParams',
     'build_force_driven_model',
     'build_road_model',
+    'compile_kernels',
     'iso8608_psd',
     'quantise',
     'residual_force',

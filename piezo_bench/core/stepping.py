@@ -18,7 +18,15 @@ from .errors import ParameterError
 from .linear import FohSystem, discretise_foh
 from .params import HysteresisParams, TransducerParams
 
-__all__ = ['ENERGY_FLOWS', 'CoupledModel', 'StepFrame', 'StepSimulator', 'concatenate_frames', 'warm_up_kernels']
+__all__ = [
+    'ENERGY_FLOWS',
+    'CoupledModel',
+    'StepFrame',
+    'StepSimulator',
+    'compile_kernels',
+    'concatenate_frames',
+    'warm_up_kernels',
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -221,6 +229,23 @@ def warm_up_kernels() -> None:
     from .transducer import build_force_driven_model
 
     StepSimulator(build_force_driven_model(TransducerParams(), 1e-5), 1e-3).advance(np.zeros((3, 1)))
+
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's cache) every kernel the engines and the nodes use.
+
+    The README's set-up runs it once, so that a user's first run compiles nothing: short
+    runs of both engines, the UTM's step and sine and a road, call each kernel with the
+    types every later run does (a test checks that a node bench run adds no cache file).
+    """
+    from .engine import simulate_road, simulate_road_split, simulate_utm
+    from .utm import SineExcitation, StepExcitation
+
+    simulate_road(duration_s=0.5)
+    simulate_road_split(duration_s=0.5)
+    simulate_utm(SineExcitation(1000.0, 2.0), 0.5)
+    simulate_utm(StepExcitation(), 0.5)
+    warm_up_kernels()
 
 
 def concatenate_frames(frames: list[StepFrame]) -> StepFrame:
