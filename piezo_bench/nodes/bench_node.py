@@ -53,7 +53,6 @@ class BenchNode(Node):
         self.exit_code = 0
         self.last_sequence = -1
         self._inputs: list[Any] = []
-        self._outputs: list[Any] = []
         self._heartbeat_pub = self.create_publisher(KeyValue, '/bench/heartbeat', topic_qos('/bench/heartbeat'))
         self._credit_pub: Any = None  # sinks only: see enable_credits
         self._credit_every = max(1, self.window // 4)
@@ -69,9 +68,7 @@ class BenchNode(Node):
     # frames -------------------------------------------------------------------------------
     def frame_publisher(self, topic: str) -> Any:
         _require_frame_topic(topic)
-        pub = self.create_publisher(Float64MultiArray, topic, frame_qos(self.window))
-        self._outputs.append(pub)
-        return pub
+        return self.create_publisher(Float64MultiArray, topic, frame_qos(self.window))
 
     # credits (sinks only) ----------------------------------------------------------------
     def enable_credits(self) -> None:

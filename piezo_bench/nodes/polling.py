@@ -86,13 +86,7 @@ class PolledSubscriptions:
                 callback(raw)
             return
         for sub in self._subscriptions:
-            handle = sub.handle
-            while True:
-                with handle:
-                    taken = handle.take_message(sub.msg_type, True)
-                if taken is None:
-                    break
-                sub.callback(taken[0])
+            _take_waiting(sub)
 
     def drain(self, subscriptions: list[Subscription]) -> None:
         """Take what waits on ordinary (executor-driven) ``subscriptions`` too, in order, and hand it
@@ -101,13 +95,7 @@ class PolledSubscriptions:
         if not self.private_api:
             return
         for sub in subscriptions:
-            handle = sub.handle
-            while True:
-                with handle:
-                    taken = handle.take_message(sub.msg_type, sub.raw)
-                if taken is None:
-                    break
-                sub.callback(taken[0])
+            _take_waiting(sub)
 
     def destroy(self) -> None:
         """Destroy every polled subscription (before the node itself)."""
@@ -120,3 +108,14 @@ class PolledSubscriptions:
             sub.destroy()
         self._subscriptions.clear()
         self._queued.clear()
+
+
+def _take_waiting(sub: Subscription) -> None:
+    """Take every message waiting on ``sub`` in the middleware, as an executor would, and handle it."""
+    handle = sub.handle
+    while True:
+        with handle:
+            taken = handle.take_message(sub.msg_type, sub.raw)
+        if taken is None:
+            return
+        sub.callback(taken[0])
