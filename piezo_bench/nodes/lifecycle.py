@@ -7,7 +7,7 @@ that follows is bounded by a watchdog (below). Two node parameters, declared by
 - ``fast_exit`` (the runner sets it): once everything is closed, skip the interpreter's
   finalization, ~0.2 s of CPU per node at shutdown;
 - ``profile_dir`` (developers): write a cProfile of the node's run, from its construction
-  to its shutdown, to ``DIR/NAME.prof``.
+  to its close (before the DDS teardown), to ``DIR/NAME.prof``.
 """
 
 from __future__ import annotations
@@ -83,6 +83,10 @@ def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -
                 node.close()
             finally:
                 code = code or node.exit_code
+                if profiler is not None:  # before the DDS teardown, which its watchdog may end
+                    profiler.disable()
+                    profiler.dump_stats(profile_path)
+                    profiler = None
                 _arm_teardown_watchdog()
                 if executor is not None:
                     executor.shutdown()
@@ -91,9 +95,6 @@ def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -
         executor = None
         rclpy.get_default_context().destroy()  # the DDS participant and its shared memory go now
         _disarm_teardown_watchdog()
-        if profiler is not None:
-            profiler.disable()
-            profiler.dump_stats(profile_path)
     if fast_exit:
         # everything is closed (the recorder's bag included): skip the interpreter's finalization
         sys.stdout.flush()
