@@ -2,9 +2,10 @@
 
 It codes against the bench's topic contract (piezo_bench.contract) and frame codec
 (piezo_bench.frames) only: the terminal voltage comes in on /stack/voltage, the current,
-power and harvested energy go out on /load/current, and the load's port law i_p = G v_p is
-announced once on the latched /load/law so that the transducer can close the electrical
-port inside every step (and check the current that comes back against it).
+power and harvested energy go out on /load/current, and the load's port law (a resistor
+R: i_p = v_p / R) is announced once, as JSON, on the latched /load/law so that the
+transducer can close the electrical port inside every step (and check the current that
+comes back against it).
 
     piezo-bench run road --external harvester --domain-id 42 --timeout-s 60   # terminal 1
     ROS_DOMAIN_ID=42 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \\
@@ -16,6 +17,7 @@ The runner prints the second command, with the parameters file of your install.
 
 from __future__ import annotations
 
+import json
 import sys
 
 import numpy as np
@@ -23,7 +25,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 
 from piezo_bench.contract import TOPICS, qos_spec
 from piezo_bench.frames import CREDIT_WINDOW_FRAMES, Frame, decode_cdr, encode_cdr
@@ -45,11 +47,13 @@ class MyHarvester(Node):
 
     def __init__(self) -> None:
         super().__init__('my_harvester')
-        self.conductance = 1.0 / self.declare_parameter('load.resistance_ohm', 51430.0).value
+        resistance = self.declare_parameter('load.resistance_ohm', 51430.0).value
+        self.conductance = 1.0 / resistance
         self.period = 1.0 / self.declare_parameter('sample_rate_hz', 1000.0).value
         self.energy = 0.0
         self.last_power: float | None = None
-        self.create_publisher(Float64, '/load/law', qos('/load/law')).publish(Float64(data=self.conductance))
+        law = json.dumps({'circuit': 'resistive', 'resistance_ohm': resistance})
+        self.create_publisher(String, '/load/law', qos('/load/law')).publish(String(data=law))
         self.current_pub = self.create_publisher(Float64MultiArray, '/load/current', qos('/load/current'))
         self.create_subscription(Float64MultiArray, '/stack/voltage', self.on_voltage, qos('/stack/voltage'), raw=True)
 

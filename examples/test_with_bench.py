@@ -7,10 +7,9 @@ Each test gets the bench in a private ROS domain; whatever it starts is stopped 
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
-
-import pytest
 
 MY_HARVESTER = [sys.executable, str(Path(__file__).with_name('my_harvester.py'))]
 
@@ -25,5 +24,5 @@ def test_my_harvester_harvests_what_the_built_in_resistor_does(bench) -> None:  
 def test_my_harvester_announces_its_port_law(bench) -> None:  # type: ignore[no-untyped-def]
     run = bench.run('utm', duration_s=1.0, load_kohm=97.78, external={'harvester': MY_HARVESTER}, wait=False)
     law = bench.wait_for('/load/law')  # plain rclpy, in the bench's domain, while the run goes
-    assert law.data == pytest.approx(1 / 97780.0)
+    assert json.loads(law.data) == {'circuit': 'resistive', 'resistance_ohm': 97780.0}
     assert run.report()['ideal']['P_ele_W'] > 0.0

@@ -14,6 +14,7 @@ tables.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from typing import Literal
 
@@ -31,6 +32,7 @@ __all__ = [
     'frame_topics_of',
     'inputs_of',
     'markdown_table',
+    'parse_law',
     'qos_spec',
 ]
 
@@ -85,6 +87,7 @@ class Topic:
     publishers: tuple[str, ...]
     readers: tuple[str, ...]
     channels: tuple[Channel, ...] = ()
+    circuit_only: bool = False  # published only when an interface circuit is on the leads
 
     @property
     def is_frame(self) -> bool:
@@ -203,12 +206,51 @@ _TOPIC_LIST = (
         ),
     ),
     Topic(
-        '/load/law',
-        'std_msgs/msg/Float64',
-        'latched',
-        "the load's port law i_p = G v_p: its conductance G [S]",
+        '/stack/circuit',
+        _MULTI,
+        'frame',
+        "the interface circuit's state as the stack's step closed it: port current, mode, i_L, V_s, "
+        'and the exact energy of each step into the DC load, the diodes and the switch',
+        ('transducer',),
+        ('harvester', 'recorder'),
+        (
+            Channel('current_A', 'A'),
+            Channel('mode', '-'),
+            Channel('inductor_current_A', 'A'),
+            Channel('storage_voltage_V', 'V'),
+            Channel('dc_load_J', 'J'),
+            Channel('diodes_J', 'J'),
+            Channel('switch_J', 'J'),
+            Channel('sensor_wakes', '-'),
+        ),
+        circuit_only=True,
+    ),
+    Topic(
+        '/harvester/storage',
+        _MULTI,
+        'frame',
+        'storage voltage and energy, and the energy so far into the DC load, the diodes and the switch',
         ('harvester',),
-        ('transducer', 'recorder'),
+        ('efficiency_monitor', 'recorder', 'live_view'),
+        (
+            Channel('storage_voltage_V', 'V', 'storage_voltage'),
+            Channel('storage_J', 'J', 'storage_energy'),
+            Channel('dc_load_J', 'J', 'dc_load_energy'),
+            Channel('diodes_J', 'J'),
+            Channel('switch_J', 'J'),
+            Channel('inductor_current_A', 'A'),
+            Channel('sensor_wakes', '-'),
+        ),
+        circuit_only=True,
+    ),
+    Topic(
+        '/load/law',
+        'std_msgs/msg/String',
+        'latched',
+        "the harvesting circuit's port law, JSON: circuit name and parameters (SI); the resistor's is "
+        'i_p = v_p / resistance_ohm',
+        ('harvester',),
+        ('transducer', 'efficiency_monitor', 'recorder'),
     ),
     Topic(
         '/efficiency',
@@ -294,14 +336,34 @@ EXPORT_COLUMNS: dict[str, tuple[str, str]] = {
 }
 
 
-def frame_topics_of(nodes: tuple[str, ...] | list[str]) -> tuple[str, ...]:
-    """The frame topics that ``nodes`` publish (what a recorder of their bench must credit)."""
-    return tuple(name for name in FRAME_TOPICS if any(n in TOPICS[name].publishers for n in nodes))
+def frame_topics_of(nodes: tuple[str, ...] | list[str], circuit: bool = False) -> tuple[str, ...]:
+    """The frame topics that ``nodes`` publish (what a recorder of their bench must credit);
+    ``circuit``: an interface circuit is on the leads (its topics are published)."""
+    return tuple(
+        name
+        for name in FRAME_TOPICS
+        if any(n in TOPICS[name].publishers for n in nodes) and (circuit or not TOPICS[name].circuit_only)
+    )
 
 
-def inputs_of(node: str) -> tuple[str, ...]:
-    """The frame topics ``node`` reads."""
-    return tuple(name for name in FRAME_TOPICS if node in TOPICS[name].readers)
+def inputs_of(node: str, circuit: bool = False) -> tuple[str, ...]:
+    """The frame topics ``node`` reads (``circuit``: with an interface circuit on the leads)."""
+    return tuple(
+        name for name in FRAME_TOPICS if node in TOPICS[name].readers and (circuit or not TOPICS[name].circuit_only)
+    )
+
+
+def parse_law(text: str) -> dict[str, object]:
+    """The circuit law of ``/load/law`` (JSON) as a dict with at least ``circuit``; else ValueError."""
+    try:
+        law = json.loads(text)
+    except ValueError as exc:
+        msg = f'/load/law is not JSON: {exc}'
+        raise ValueError(msg) from exc
+    if not isinstance(law, dict) or not isinstance(law.get('circuit'), str):
+        msg = f'/load/law must be a JSON object with a "circuit" name, got {text[:80]!r}'
+        raise ValueError(msg)
+    return law
 
 
 def markdown_table() -> str:

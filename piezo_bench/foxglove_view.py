@@ -27,6 +27,7 @@ from .contract import TOPICS
 from .frames import Frame
 
 __all__ = [
+    'CIRCUIT_TOPICS',
     'DEFAULT_DISPLAY_RATE_HZ',
     'DEFAULT_TOPICS',
     'EFFICIENCY_CHANNEL',
@@ -45,6 +46,8 @@ __all__ = [
 DEFAULT_DISPLAY_RATE_HZ = 50.0
 #: What the shipped layout plots: force, stroke, voltage, current (and from them the loop).
 DEFAULT_TOPICS = ('/stack/force', '/stack/motion', '/stack/voltage', '/load/current')
+#: What the live view adds with an interface circuit on the leads (the runner passes it on).
+CIRCUIT_TOPICS = ('/harvester/storage',)
 HYSTERESIS_CHANNEL = '/view/hysteresis'
 EFFICIENCY_CHANNEL = '/view/efficiency'
 REPORT_CHANNEL = '/efficiency/report'

@@ -7,6 +7,7 @@ Otherwise a resistor, as examples/my_harvester.py.
 
 from __future__ import annotations
 
+import json
 import sys
 
 import numpy as np
@@ -14,7 +15,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 
 from piezo_bench.frames import Frame, decode_cdr, encode_cdr
 
@@ -30,9 +31,11 @@ class BadHarvester(Node):
     def __init__(self, mode: str) -> None:
         super().__init__('bad_harvester')
         self.mode = mode
-        self.conductance = 1.0 / self.declare_parameter('load.resistance_ohm', 51430.0).value
+        resistance = self.declare_parameter('load.resistance_ohm', 51430.0).value
+        self.conductance = 1.0 / resistance
         latched = QoSProfile(depth=1, reliability=KEPT.reliability, durability=KEPT.durability)
-        self.create_publisher(Float64, '/load/law', latched).publish(Float64(data=self.conductance))
+        law = String(data=json.dumps({'circuit': 'resistive', 'resistance_ohm': resistance}))
+        self.create_publisher(String, '/load/law', latched).publish(law)
         self.pub = self.create_publisher(Float64MultiArray, '/load/current', KEPT)
         self.create_subscription(Float64MultiArray, '/stack/voltage', self.on_voltage, KEPT, raw=True)
 

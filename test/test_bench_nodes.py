@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -177,10 +178,12 @@ def _read_latched(env: dict[str, str], node: str, topic: str, msg_type: Any, ext
 
 
 def _read_law(env: dict[str, str], extra: list[str]) -> float:
-    """Start the harvester with ``extra`` ROS arguments and read its announced conductance."""
-    from std_msgs.msg import Float64
+    """Start the harvester with ``extra`` ROS arguments and read the conductance of its announced law."""
+    from std_msgs.msg import String
 
-    return float(_read_latched(env, 'harvester', '/load/law', Float64, extra).data)
+    law = json.loads(_read_latched(env, 'harvester', '/load/law', String, extra).data)
+    assert law['circuit'] == 'resistive'
+    return 1.0 / float(law['resistance_ohm'])
 
 
 def test_parameters_from_yaml_and_overrides_reach_the_node(ros_env: dict[str, str], tmp_path: Path) -> None:

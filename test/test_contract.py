@@ -7,6 +7,8 @@ import os
 import re
 from pathlib import Path
 
+import pytest
+
 from piezo_bench.bag import read_frame_topics
 from piezo_bench.bench.runner import PIPELINES, BenchRunner
 from piezo_bench.bench.scenario import RunConfig
@@ -47,15 +49,23 @@ def test_what_is_derived_from_the_contract() -> None:
     assert REPLAYABLE == ('/road/height', '/stack/force')
     assert '/bench/credit' not in DEFAULT_RECORDED
     assert '/bench/heartbeat' not in DEFAULT_RECORDED
-    assert set(frame_topics_of(PIPELINES['utm'])) == set(FRAME_TOPICS) - {'/road/height', '/car/state'}
-    assert set(frame_topics_of(PIPELINES['road'])) == set(FRAME_TOPICS)
+    circuit = {'/stack/circuit', '/harvester/storage'}  # published only with an interface circuit
+    assert {name for name in FRAME_TOPICS if TOPICS[name].circuit_only} == circuit
+    assert set(frame_topics_of(PIPELINES['utm'])) == set(FRAME_TOPICS) - {'/road/height', '/car/state', *circuit}
+    assert set(frame_topics_of(PIPELINES['road'])) == set(FRAME_TOPICS) - circuit
+    assert set(frame_topics_of(PIPELINES['road'], circuit=True)) == set(FRAME_TOPICS)
+    assert inputs_of('harvester') == ('/stack/voltage',)
+    assert inputs_of('harvester', circuit=True) == ('/stack/voltage', '/stack/circuit')
     for column, (topic, channel) in EXPORT_COLUMNS.items():
         assert channel in TOPICS[topic].channel_names, column
 
 
-def test_a_recorded_run_carries_the_contracts_channels(ros_env: dict[str, str], tmp_path: Path) -> None:
+@pytest.mark.parametrize('circuit', [None, 'sshi_parallel'])
+def test_a_recorded_run_carries_the_contracts_channels(
+    ros_env: dict[str, str], tmp_path: Path, circuit: str | None
+) -> None:
     """Every frame topic a road run records holds exactly the channels the contract names."""
-    config = RunConfig(scenario='road', duration_s=1.0)
+    config = RunConfig(scenario='road', duration_s=1.0, circuit=circuit)
     bag = tmp_path / 'bag'
     BenchRunner(
         'road',
@@ -66,6 +76,7 @@ def test_a_recorded_run_carries_the_contracts_channels(ros_env: dict[str, str], 
         total_frames=config.total_frames(),
     ).run()
     frames = read_frame_topics(bag)
-    assert set(frames) == {*FRAME_TOPICS, '/stack/law'}
+    published = {name for name in FRAME_TOPICS if circuit or not TOPICS[name].circuit_only}
+    assert set(frames) == {*published, '/stack/law'}
     for topic, items in frames.items():
         assert {f.channels for f in items} == {TOPICS[topic].channel_names}, topic

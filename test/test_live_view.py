@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 from piezo_bench.bag import read_frame_topics
-from piezo_bench.foxglove_view import DEFAULT_TOPICS, json_schema, schemas
+from piezo_bench.foxglove_view import CIRCUIT_TOPICS, DEFAULT_TOPICS, json_schema, schemas
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -170,7 +170,7 @@ def test_bad_input_is_named(ros_env: dict[str, str], tmp_path: Path) -> None:
 
 def test_the_shipped_layout_plots_channels_the_live_view_serves() -> None:
     layout = json.loads((REPO / 'config' / 'foxglove_layout.json').read_text())
-    channels = schemas(DEFAULT_TOPICS)
+    channels = schemas((*DEFAULT_TOPICS, *CIRCUIT_TOPICS))
 
     def leaves(tree: Any) -> list[str]:
         return [tree] if isinstance(tree, str) else leaves(tree['first']) + leaves(tree['second'])

@@ -214,13 +214,13 @@ def test_an_installed_node_runs_from_its_executable_with_the_shipped_parameters(
     install: Install, ros_env: dict[str, str], tmp_path: Path
 ) -> None:
     """`ros2 run piezo_bench harvester --ros-args --params-file <share>/config/road.yaml`."""
-    from std_msgs.msg import Float64
+    from std_msgs.msg import String
 
     params = install.share / 'config' / 'road.yaml'
     command = [str(install.executables / 'harvester'), '--ros-args', '--params-file', str(params)]
     env = install.environment(ros_env, tmp_path)
-    law, proc, output = read_latched(env, command, '/load/law', Float64, cwd=tmp_path, keep_running_s=3.0)
-    assert law.data == pytest.approx(1 / 51430.0)  # road.yaml's 51.43 kOhm reached the node
+    law, proc, output = read_latched(env, command, '/load/law', String, cwd=tmp_path, keep_running_s=3.0)
+    assert json.loads(law.data)['resistance_ohm'] == pytest.approx(51430.0)  # road.yaml's 51.43 kOhm reached the node
     assert proc.returncode == 0, output
     assert 'Traceback' not in output
 

@@ -82,7 +82,7 @@ def test_the_transducer_stops_a_load_that_breaks_its_announced_law(
 ) -> None:
     """The check of /load/current is polled: a wrong current still stops the transducer, naming the frame."""
     from rclpy.experimental import EventsExecutor
-    from std_msgs.msg import Float64
+    from std_msgs.msg import String
 
     from piezo_bench.frames import Frame
     from piezo_bench.nodes.bench_node import BenchNode
@@ -94,7 +94,8 @@ def test_the_transducer_stops_a_load_that_breaks_its_announced_law(
 
         def __init__(self) -> None:
             super().__init__('wrong_load', context=context)
-            self.create_publisher(Float64, '/load/law', latched_qos()).publish(Float64(data=1 / 51430.0))
+            law = String(data='{"circuit": "resistive", "resistance_ohm": 51430.0}')
+            self.create_publisher(String, '/load/law', latched_qos()).publish(law)
             self.force_pub = self.frame_publisher('/stack/force')
             self.current_pub = self.frame_publisher('/load/current')
             self.voltages: list[Frame] = []

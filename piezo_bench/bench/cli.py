@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import signal
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
 from ..bag import BagError
 from ..contract import REPLAYABLE
 from ..core import ParameterError
+from ..core.params import CIRCUITS
 from ..csvio import InputFileError, write_columns
 from ..jsonio import json_safe
 from ..share import PackageDataError
@@ -48,7 +52,23 @@ def _add_common_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--log-dir', type=Path, default=None, help='node logs (default: a temporary folder)')
     parser.add_argument('--profile-dir', type=Path, default=None, help='every node writes a cProfile of its run here')
     parser.add_argument('--external', type=_names, default=(), help='NAME[,NAME...]: your own nodes stand in')
+    _add_circuit_options(parser)
     _add_live_options(parser)
+
+
+def _add_circuit_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group('harvesting circuit (MODEL.md section 8; default: the resistor --load-kohm)')
+    group.add_argument('--circuit', choices=CIRCUITS, default=None, help='the interface circuit on the leads')
+    group.add_argument('--storage-uf', type=float, default=100.0, help='storage capacitor C_s [uF]')
+    loads = group.add_mutually_exclusive_group()
+    loads.add_argument('--battery-v', type=float, default=None, help='DC load: a battery held at V [V]')
+    loads.add_argument('--dc-load-kohm', type=float, default=None, help='DC load: a resistor on C_s [kOhm] (100)')
+    loads.add_argument('--sensor-node', action='store_true', help='DC load: the wheel sensor node (3 V, 100 uJ)')
+    group.add_argument('--gamma', type=float, default=0.75, help='SSHI inversion factor, in [0, 1)')
+    group.add_argument('--inversion-inductance-mh', type=float, default=47.0, help='SSHI / SECE inductor [mH]')
+    group.add_argument('--diode-drop-v', type=float, default=0.2, help='forward drop of each diode [V]')
+    group.add_argument('--conversion-efficiency', type=float, default=0.8, help="SECE converter's efficiency")
+    group.add_argument('--min-swing-n', type=float, default=0.0, help="switching peak detector's hysteresis [N]")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -88,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     paper = sub.add_parser('paper', help="run the sweeps behind the paper's tables and print them beside its values")
     paper.add_argument('--quick', action='store_true', help='fewer cycles and seeds')
     paper.add_argument('--out', type=Path, default=Path('runs/paper'), help='folder for the efficiency maps PNG')
+    circuits = sub.add_parser('circuits', help='every harvesting circuit at its optimum, on the UTM grid and roads A-E')
+    circuits.add_argument('--quick', action='store_true', help='a few UTM cells and 10 s roads')
+    circuits.add_argument('--out', type=Path, default=Path('runs/circuits'), help='folder for the plots')
     replay = sub.add_parser('replay', help='drive a fresh bench from a bag (its road, or its force)')
     replay.add_argument('bag', type=Path, help='the bag folder to replay')
     replay.add_argument('--topics', nargs='+', default=None, help='the source topic: /road/height or /stack/force')
@@ -264,6 +287,16 @@ def _config_from_args(args: argparse.Namespace) -> RunConfig:
         'substeps': args.substeps,
         'real_time': args.real_time,
         'stack': read_stack_params(args.stack_params) if args.stack_params is not None else None,
+        'circuit': args.circuit,
+        'storage_uf': args.storage_uf,
+        'battery_v': args.battery_v,
+        'dc_load_kohm': args.dc_load_kohm,
+        'sensor_node': args.sensor_node,
+        'gamma': args.gamma,
+        'inversion_inductance_mh': args.inversion_inductance_mh,
+        'diode_drop_v': args.diode_drop_v,
+        'conversion_efficiency': args.conversion_efficiency,
+        'min_swing_n': args.min_swing_n,
     }
     if args.scenario == 'road':
         return RunConfig(**common, road_class=args.road_class, speed_kmh=args.speed_kmh, road_profile=args.road_profile)
@@ -396,6 +429,9 @@ def _command_run(args: argparse.Namespace) -> int:
             report['bag'] = str(args.bag)
     else:
         report = _run_nodes(config, args)
+    command_s = process_age_s()
+    report['command_wall_time_s'] = command_s
+    report['command_real_time_factor'] = float(report['duration_s']) / command_s if command_s > 0 else math.inf
     print(format_report(report))
     if report.get('bag'):
         print(f'bag written to {report["bag"]}')
@@ -404,6 +440,24 @@ def _command_run(args: argparse.Namespace) -> int:
         args.report_json.write_text(json.dumps(json_safe(report), indent=2) + '\n', encoding='utf-8')
         print(f'report written to {args.report_json}')
     return 0
+
+
+_IMPORTED = time.monotonic()
+
+
+def process_age_s() -> float:
+    """Seconds since this process started (the interpreter's start, not this module's import).
+
+    From ``/proc/self/stat`` (its start in clock ticks since boot) and ``/proc/uptime``;
+    elsewhere, the time since this module was imported.
+    """
+    try:
+        stat = Path('/proc/self/stat').read_text().rpartition(')')[2].split()
+        started = int(stat[19]) / os.sysconf('SC_CLK_TCK')
+        uptime = float(Path('/proc/uptime').read_text().split()[0])
+        return max(uptime - started, time.monotonic() - _IMPORTED)
+    except (OSError, ValueError, IndexError):
+        return time.monotonic() - _IMPORTED
 
 
 def _interrupt(signum: int, _frame: object) -> None:
@@ -433,8 +487,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(sig, handler)
 
 
+def _command_circuits(args: argparse.Namespace) -> int:
+    import time
+
+    from .circuits_study import run_circuits
+
+    started = time.perf_counter()
+    print(run_circuits(args.quick, args.out))
+    print(f'circuits study done in {time.perf_counter() - started:.1f} s')
+    return 0
+
+
 _COMMANDS = {
     'run': _command_run,
+    'circuits': _command_circuits,
     'export': _command_export,
     'report': _command_report,
     'import': _command_import,

@@ -123,7 +123,29 @@ def _plots(table: dict[str, Any], config: dict[str, Any], out_dir: Path) -> Repo
         files.append(save(fig, out_dir / 'hysteresis_loops.png'))
     if 'road_height' in table:
         files.append(_road_plot(plt, table, config, out_dir))
+    if 'storage_voltage' in table:
+        files.append(_storage_plot(plt, table, out_dir))
     return files
+
+
+def _storage_plot(plt: Any, table: dict[str, Any], out_dir: Path) -> Path:
+    """A circuit run's storage voltage and the energy harvested into storage and DC load."""
+    t = table['time_s']
+    fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(9, 4.5))
+    top.plot(t, table['storage_voltage'], lw=0.8)
+    top.set_ylabel('storage V_s [V]')
+    harvested = table.get('dc_load_energy', 0.0) + table.get('storage_energy', 0.0) - table['storage_energy'][0]
+    bottom.plot(t, harvested * 1e3, lw=0.8, label='into storage and DC load')
+    if 'dc_load_energy' in table:
+        bottom.plot(t, table['dc_load_energy'] * 1e3, lw=0.8, label='into the DC load')
+    bottom.set_ylabel('energy [mJ]')
+    bottom.set_xlabel('time [s]')
+    bottom.legend(loc='upper left')
+    for ax in (top, bottom):
+        ax.grid(alpha=0.3)
+    fig.suptitle('Harvesting circuit: storage voltage and harvested energy')
+    fig.tight_layout()
+    return save(fig, out_dir / 'storage.png')
 
 
 def _road_plot(plt: Any, table: dict[str, Any], config: dict[str, Any], out_dir: Path) -> Path:

@@ -50,6 +50,16 @@ def _channels(signals: dict[str, np.ndarray], scenario: str, period_s: float) ->
             'current_A': signals['measured_current'],
             'sense_voltage_V': signals['measured_current'] * 5000.0,
         }
+    if 'storage_voltage' in signals:  # an interface circuit (what the harvester node publishes)
+        topics['/harvester/storage'] = {
+            'storage_voltage_V': signals['storage_voltage'],
+            'storage_J': signals['storage_energy'],
+            'dc_load_J': np.cumsum(signals['step_dc_load_J']),
+            'diodes_J': np.cumsum(signals['step_diodes_J']),
+            'switch_J': np.cumsum(signals['step_switch_J']),
+            'inductor_current_A': signals['inductor_current'],
+            'sensor_wakes': np.cumsum(signals['sensor_wakes']),
+        }
     if scenario == 'road':
         topics['/road/height'] = {'road_height_m': signals['road_height'], 'road_rate_m_per_s': signals['road_rate']}
         topics['/car/state'] = {

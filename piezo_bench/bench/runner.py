@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..boundary import FrameCheck
 from ..contract import TOPICS, frame_topics_of
+from ..foxglove_view import CIRCUIT_TOPICS, DEFAULT_TOPICS
 from ..frames import CREDIT_WINDOW_FRAMES
 from ..share import config_dir, share_file
 from .processes import NodeProcess, node_command, param_text
@@ -116,6 +117,8 @@ class BenchRunner:
         self.live = live  # the live_view node's parameters (host, port, ...), None: no live view
         self.frame_size = frame_size  # with sample_rate_hz and total_frames: what an outside node's frames must be
         self.sample_rate_hz = sample_rate_hz
+        # an interface circuit on the leads publishes its topics (the recorder credits them)
+        self.with_circuit = overrides.get('harvester', {}).get('circuit.circuit', 'resistive') != 'resistive'
         self.nodes: list[NodeProcess] = []
         self.started_at: float | None = None  # when the source got the go signal
         self._observers_lost: list[str] = []  # observer nodes that ended before the run did
@@ -142,6 +145,8 @@ class BenchRunner:
         if name == 'quarter_car':
             params['publish_car_state'] = self.bag is not None
         if name == 'live_view':
+            if self.with_circuit:  # its storage too
+                params['topics'] = [*DEFAULT_TOPICS, *CIRCUIT_TOPICS]
             params.update(self.live or {})
         if name == 'recorder':
             assert self.bag is not None
@@ -149,7 +154,7 @@ class BenchRunner:
                 {
                     'bag_path': str(self.bag),
                     'storage': self.bag_storage,
-                    'credit_topics': list(frame_topics_of(PIPELINES[self.scenario])),
+                    'credit_topics': list(frame_topics_of(PIPELINES[self.scenario], circuit=self.with_circuit)),
                 }
             )
         params.update(self.overrides.get(name, {}))
@@ -182,6 +187,8 @@ class BenchRunner:
         others = [n for n in self._node_list() if n != name]
         frames, latched, inputs = [], [], []
         for topic in TOPICS.values():
+            if topic.circuit_only and not self.with_circuit:
+                continue
             read_here = any(n in topic.readers for n in others)
             if name in topic.publishers and read_here and topic.qos in ('frame', 'latched'):
                 (frames if topic.is_frame else latched).append(topic.name)

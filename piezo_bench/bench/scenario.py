@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..core.errors import ParameterError
-from ..core.params import DaqParams, LoadParams, RoadParams, TransducerParams
+from ..core.params import CircuitParams, DaqParams, LoadParams, RoadParams, TransducerParams
 from ..core.utm import Excitation, ProfileExcitation, SineExcitation, StepExcitation
 
 if TYPE_CHECKING:  # the engines load numba and scipy: only when a run needs them
@@ -43,6 +42,17 @@ class RunConfig:
     profile: str | None = None
     # the stack: Table 5 unless given (``--stack-params``, e.g. what identify fitted)
     stack: TransducerParams | None = None
+    # the harvesting circuit (MODEL.md section 8); None: the paper's resistor, load_kohm
+    circuit: str | None = None
+    storage_uf: float = 100.0
+    battery_v: float | None = None
+    dc_load_kohm: float | None = None
+    sensor_node: bool = False
+    gamma: float = 0.75
+    inversion_inductance_mh: float = 47.0
+    diode_drop_v: float = 0.2
+    conversion_efficiency: float = 0.8
+    min_swing_n: float = 0.0
     # runtime
     real_time: bool = False
     substeps: int = 1
@@ -79,6 +89,43 @@ class RunConfig:
         if self.scenario == 'utm' and self.waveform == 'profile' and not self.profile:
             msg = 'waveform profile needs --profile FILE.csv'
             raise ParameterError(msg)
+        self.circuit_params()  # a bad circuit option is an error before anything runs
+
+    def circuit_params(self) -> CircuitParams:
+        """The circuit of this run in SI units (by default the paper's resistor, ``load_kohm``)."""
+        dc_loads = [
+            flag
+            for flag, given in (
+                ('--battery-v', self.battery_v is not None),
+                ('--dc-load-kohm', self.dc_load_kohm is not None),
+                ('--sensor-node', self.sensor_node),
+            )
+            if given
+        ]
+        if self.circuit in (None, 'resistive'):
+            if dc_loads:
+                msg = (
+                    f'{dc_loads[0]} is a DC load behind an interface circuit; the resistor has none '
+                    '(give --circuit bridge, sshi_parallel, sshi_series or sece)'
+                )
+                raise ParameterError(msg)
+            return CircuitParams(resistance_ohm=self.load_kohm * 1e3)
+        if len(dc_loads) > 1:
+            msg = f'give one DC load, not {" and ".join(dc_loads)}'
+            raise ParameterError(msg)
+        dc_load = 'battery' if self.battery_v is not None else 'sensor' if self.sensor_node else 'resistor'
+        return CircuitParams(
+            circuit=self.circuit,
+            storage_f=self.storage_uf * 1e-6,
+            dc_load=dc_load,
+            battery_v=self.battery_v or 0.0,
+            dc_load_ohm=(self.dc_load_kohm * 1e3) if self.dc_load_kohm is not None else CircuitParams.dc_load_ohm,
+            gamma=self.gamma,
+            inversion_inductance_h=self.inversion_inductance_mh * 1e-3,
+            diode_drop_v=self.diode_drop_v,
+            conversion_efficiency=self.conversion_efficiency,
+            min_swing_n=self.min_swing_n,
+        )
 
     @property
     def load(self) -> LoadParams:
@@ -151,8 +198,12 @@ class RunConfig:
         }
         period = self.period_s()
         stack = stack_overrides(self.stack) if self.stack is not None else {}
+        circuit = self.circuit_params()
+        harvester: dict[str, Any] = {'load.resistance_ohm': self.load_kohm * 1e3}
+        if not circuit.is_resistive:
+            harvester.update({f'circuit.{k}': v for k, v in asdict(circuit).items() if k != 'resistance_ohm'})
         overrides: dict[str, dict[str, Any]] = {
-            'harvester': {'load.resistance_ohm': self.load_kohm * 1e3},
+            'harvester': harvester,
             'transducer': {'substeps': self.substeps, **stack},
             'efficiency_monitor': {'period_s': 0.0 if period is None else float(period)},
         }
@@ -186,12 +237,17 @@ def run_inprocess(config: RunConfig) -> tuple[SimulationResult, dict[str, Any]]:
     """Run the tightly coupled in-process engine; return the result and its report dict."""
     from ..core.engine import simulate_road, simulate_utm
 
-    started = time.perf_counter()
     duration = config.resolved_duration_s()
     daq = DaqParams(sample_rate_hz=config.sample_rate_hz)
     if config.scenario == 'road':
         result = simulate_road(
-            config.road_source(), duration, transducer=config.stack, load=config.load, daq=daq, substeps=config.substeps
+            config.road_source(),
+            duration,
+            transducer=config.stack,
+            load=config.load,
+            daq=daq,
+            substeps=config.substeps,
+            circuit=config.circuit_params(),
         )
     else:
         result = simulate_utm(
@@ -202,9 +258,13 @@ def run_inprocess(config: RunConfig) -> tuple[SimulationResult, dict[str, Any]]:
             daq=daq,
             sample_rate_hz=config.sample_rate_hz,
             substeps=config.substeps,
+            circuit=config.circuit_params(),
         )
-    wall = time.perf_counter() - started
-    return result, report_dict(config, 'inprocess', result.report.to_dict(), wall)
+    wall = result.wall_time_s  # the engine's own time; the command's is the CLI's to add
+    report = result.report.to_dict()
+    if result.circuit is not None:
+        report['circuit'] = result.circuit
+    return result, report_dict(config, 'inprocess', report, wall)
 
 
 def report_dict(config: RunConfig, engine: str, report: dict[str, Any], wall_time_s: float) -> dict[str, Any]:
@@ -218,8 +278,12 @@ def report_dict(config: RunConfig, engine: str, report: dict[str, Any], wall_tim
         'samples': int(report['samples']),
         'wall_time_s': wall_time_s,
         'real_time_factor': duration / wall_time_s if wall_time_s > 0 else float('inf'),
+        # what they measure: the engine's run (in-process: the simulation; nodes: go to report)
+        'engine_wall_time_s': wall_time_s,
+        'engine_real_time_factor': duration / wall_time_s if wall_time_s > 0 else float('inf'),
         'ideal': report['ideal'],
         'measured': report['measured'],
         'energy_balance': report['energy_balance'],
+        **({'circuit': report['circuit']} if report.get('circuit') is not None else {}),
         'config': config.to_dict(),
     }

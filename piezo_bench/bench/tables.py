@@ -6,7 +6,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-__all__ = ['format_energy_balance', 'format_report', 'format_road_table', 'format_utm_table']
+__all__ = ['format_circuit', 'format_energy_balance', 'format_report', 'format_road_table', 'format_utm_table']
 
 
 def _fmt(value: Any, scale: float, digits: int) -> str:
@@ -72,6 +72,34 @@ def format_energy_balance(balance: Mapping[str, float]) -> str:
     )
 
 
+def _times(factor: float) -> str:
+    return f'{factor:.0f}x' if factor >= 10 else f'{factor:.2g}x'
+
+
+def format_circuit(circuit: Mapping[str, Any]) -> str:
+    """The harvesting circuit's figures: where the electrical energy went."""
+    params = ', '.join(f'{k} {v:g}' if isinstance(v, float) else f'{k} {v}' for k, v in circuit['parameters'].items())
+    balance = circuit['energy_balance']
+    if circuit.get('name') == 'resistive':
+        return (
+            f'Circuit: the resistor ({params}) takes all of E_ele, {balance["electrical_J"] * 1e3:.4f} mJ: '
+            f'P_dc_load {circuit["P_dc_load_W"] * 1e3:.4f} mW'
+        )
+    lines = [
+        f'Circuit: {params}',
+        f'  P into storage {circuit["P_into_storage_W"] * 1e3:.4f} mW, P DC load {circuit["P_dc_load_W"] * 1e3:.4f} mW,'
+        f' losses: diodes {circuit["P_diodes_W"] * 1e3:.4f} mW, switch {circuit["P_switch_W"] * 1e3:.4f} mW',
+        f'  storage at {circuit["storage_voltage_V"]:.3f} V at the end; sensor wakes {circuit["sensor_wakes"]}'
+        f' ({circuit["sensor_wakes_per_min"]:.1f} per minute)',
+        f'  E_ele {balance["electrical_J"] * 1e3:.4f} = E_dc_load {balance["dc_load_J"] * 1e3:.4f}'
+        f' + E_diodes {balance["diodes_J"] * 1e3:.4f} + E_switch {balance["switch_J"] * 1e3:.4f}'
+        f' + dE_storage {balance["storage_change_J"] * 1e3:.4f}'
+        f' + dE_inductor {balance["inductor_change_J"] * 1e3:.4f} mJ'
+        f'  (residual {balance["relative_residual"]:.2e})',
+    ]
+    return '\n'.join(lines)
+
+
 def format_report(report: Mapping[str, Any], header: bool = True) -> str:
     """The whole printed report of a run, from its JSON form (``header``: the timing line)."""
     scenario = report.get('scenario', '')
@@ -87,11 +115,18 @@ def format_report(report: Mapping[str, Any], header: bool = True) -> str:
         table = _mean_power_table(report, title, 'F (kN)', _fmt(config.get('force_kn'), 1.0, 2))
     head = (
         f'{scenario} run, engine {report.get("engine")}: {report.get("duration_s", 0.0):.1f} s simulated '
-        f'({report.get("samples")} samples) in {report.get("wall_time_s", 0.0):.2f} s wall time, '
-        f'{report.get("real_time_factor", 0.0):.0f}x real time'
+        f'({report.get("samples")} samples); the engine ran {report.get("wall_time_s", 0.0):.2f} s, '
+        f'{_times(report.get("real_time_factor", 0.0))} real time'
     )
+    if report.get('command_wall_time_s'):
+        head += (
+            f'; the whole command {report["command_wall_time_s"]:.2f} s, '
+            f'{_times(report.get("command_real_time_factor", 0.0))} real time'
+        )
     lines = [head] if header else []
     lines.append(table)
     if report.get('energy_balance'):
         lines.append(format_energy_balance(report['energy_balance']))
+    if report.get('circuit'):
+        lines.append(format_circuit(report['circuit']))
     return '\n'.join(lines)

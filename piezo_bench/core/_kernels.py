@@ -8,10 +8,20 @@ play-operator charge balance.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
-__all__ = ['play', 'play_response', 'play_sum', 'run_steps', 'solve_play_voltage', 'solve_play_voltage_into']
+__all__ = [
+    'play',
+    'play_response',
+    'play_sum',
+    'run_circuit_steps',
+    'run_steps',
+    'solve_play_voltage',
+    'solve_play_voltage_into',
+]
 
 
 @njit(cache=True, inline='always')
@@ -228,3 +238,483 @@ def run_steps(
         out_stored[i] = stored
     hyst_state[0] = vh
     hyst_state[1] = qp
+
+
+# --- interface circuits (MODEL.md section 8): piecewise-linear modes, events located exactly ---
+#
+# A circuit model has modes (diodes off / conducting, inductor ring); in each the plant and
+# the circuit are one linear FOH system over ``z = [s, i_L, V_s, u_known, 1, v_h, du_known,
+# 0, dv_h]``. ``phi[m, l]``, ``charge[m, l]`` and ``forms[m, l]`` are the exact transition,
+# terminal-charge row and energy forms of mode ``m`` over ``H / 2^l`` (``H`` one sub-step).
+# A mode's guards are rows over ``z``; a guard is crossed where its value becomes > 0, which
+# is located to ``H / 2^L`` by bisection on these binary steps, and the step restarts there
+# in the next mode. Guard actions: >= 0 the next mode; ACTION_TRANSFER (SECE: the inductor's
+# energy goes to storage, then mode 0); ACTION_BURST (the sensor node wakes).
+
+ACTION_NONE = -1
+ACTION_TRANSFER = -2
+ACTION_BURST = -3
+ACTION_DUMP = -4  # a lossless discharge to v_p = 0 (SSHI with gamma = 0): the switch takes 1/2 L i^2
+#: ``circuit_constants`` layout (float64 array handed to the kernel).
+CC_INDUCTANCE, CC_EFFICIENCY, CC_STORAGE_F, CC_BURST_J, CC_BATTERY, CC_MIN_SWING, CC_KIND = range(7)
+#: ``CC_KIND`` values: how a switching instant starts a ring.
+KIND_BRIDGE, KIND_SSHI_PARALLEL, KIND_SSHI_SERIES, KIND_SECE = range(4)
+#: After the bridge closes (or the sensor drains the storage under it) the segments start at
+#: ``H / 2^REFINE_LEVEL`` and double, one level per segment, up to the mode's own length.
+REFINE_LEVEL = 14
+#: Events one sub-step may hold before its guards are ignored for its rest: a diode at the
+#: edge of conduction whose current the hysteresis element's dead band holds at zero can
+#: otherwise switch on and off at every tick (seen on roads, a few sub-steps a minute).
+MAX_EVENTS_PER_SUBSTEP = 64
+
+
+@njit(cache=True)
+def _dot(row: np.ndarray, z: np.ndarray) -> float:
+    acc = 0.0
+    for c in range(z.size):
+        acc += row[c] * z[c]
+    return acc
+
+
+@njit(cache=True)
+def _first_crossed(guards: np.ndarray, actions: np.ndarray, m: int, z: np.ndarray) -> int:
+    """Index of the first guard of mode ``m`` that is > 0 at ``z``, else -1."""
+    for g in range(guards.shape[1]):
+        if actions[m, g] != ACTION_NONE and _dot(guards[m, g], z) > 0.0:
+            return g
+    return -1
+
+
+@njit(cache=True)
+def _propagate(phi: np.ndarray, m: int, lv: int, z: np.ndarray, z_out: np.ndarray) -> None:
+    """``z_out = phi[m, lv] z``: one exact block of mode ``m`` at level ``lv``."""
+    nz = z.size
+    for a in range(nz):
+        s = 0.0
+        for b in range(nz):
+            s += phi[m, lv, a, b] * z[b]
+        z_out[a] = s
+
+
+@njit(cache=True)
+def _accumulate(
+    forms: np.ndarray,
+    active: np.ndarray,
+    charge: np.ndarray,
+    m: int,
+    lv: int,
+    z: np.ndarray,
+    e: np.ndarray,
+    track: bool,
+    acc: np.ndarray,
+) -> None:
+    """Into ``acc``: the energies (``acc[:nf]``), terminal charge (``acc[nf]``) and, when
+    ``track``, that charge's sensitivity to ``dv_h`` (``acc[nf + 1]``) of the block that
+    starts at ``z``. ``active[m, f]``: flow ``f`` is not identically zero in mode ``m``; the
+    forms are symmetric, so half of each is summed."""
+    nz = z.size
+    nf = forms.shape[2]
+    for f in range(nf):
+        if not active[m, f]:
+            continue
+        total = 0.0
+        for a in range(nz):
+            za = z[a]
+            if za == 0.0:
+                continue
+            row = 0.5 * forms[m, lv, f, a, a] * za
+            for b in range(a + 1, nz):
+                row += forms[m, lv, f, a, b] * z[b]
+            total += za * row
+        acc[f] += 2.0 * total
+    acc[nf] += _dot(charge[m, lv], z)
+    if track:
+        acc[nf + 1] += _dot(charge[m, lv], e)
+
+
+@njit(cache=True)
+def _apply_action(
+    action: int, z: np.ndarray, e: np.ndarray, acc: np.ndarray, constants: np.ndarray, i_l: int, i_vs: int, nf: int
+) -> int:
+    """Apply a guard's action at the event instant; return the next mode."""
+    if action >= 0:
+        return action
+    if action == ACTION_DUMP:
+        acc[5] += 0.5 * constants[CC_INDUCTANCE] * z[i_l] * z[i_l]
+        z[i_l] = 0.0
+        e[i_l] = 0.0
+        return 0
+    if action == ACTION_TRANSFER:  # SECE: 1/2 L i^2 into storage at eta_c, the rest lost in the converter
+        e_l = 0.5 * constants[CC_INDUCTANCE] * z[i_l] * z[i_l]
+        won = constants[CC_EFFICIENCY] * e_l
+        acc[5] += e_l - won  # switch / conversion loss
+        if constants[CC_BATTERY] > 0.0:
+            acc[3] += won  # charged into the battery
+        else:
+            v_old = z[i_vs]
+            v_new = math.sqrt(v_old * v_old + 2.0 * won / constants[CC_STORAGE_F])
+            z[i_vs] = v_new
+            if v_new > 0.0:
+                e[i_vs] *= v_old / v_new
+        z[i_l] = 0.0
+        e[i_l] = 0.0
+        return 0
+    # ACTION_BURST: the sensor node wakes and spends E_burst from C_s
+    v_old = z[i_vs]
+    v_new = math.sqrt(max(v_old * v_old - 2.0 * constants[CC_BURST_J] / constants[CC_STORAGE_F], 0.0))
+    z[i_vs] = v_new
+    if v_new > 0.0:
+        e[i_vs] *= v_old / v_new
+    acc[3] += constants[CC_BURST_J]
+    acc[nf + 2] += 1.0
+    return -1  # stay in the mode
+
+
+@njit(cache=True)
+def _preferred_vh(hyst: np.ndarray, rows: np.ndarray, mode: int, z_end: np.ndarray, vh: float) -> float:
+    """The ``v_h`` to keep where the charge balance leaves it free (the element in its dead band).
+
+    With the leads blocked (mode 0 of a bridge) no current flows while ``abs(v_p) <= V_s + 2 V_D``,
+    so the hysteresis voltage is whatever keeps the bridge blocking: the nearest to its last
+    value such that ``abs(v_t - v_h) <= V_s + 2 V_D`` at ``z_end``. The bridge then starts to
+    conduct only once the element cannot follow (its operators at their edges), instead of
+    chattering between a blocked bridge and a conducting one whose current the dead band holds
+    at zero. Elsewhere: the last value.
+    """
+    if mode != 0 or hyst[7] == 0.0:
+        return vh
+    vt = _dot(rows[0], z_end) + z_end[int(hyst[8])]
+    c = _dot(rows[1], z_end)
+    return float(min(max(vh, vt - c), vt + c))
+
+
+@njit(cache=True)
+def _crossed(
+    guards: np.ndarray,
+    actions: np.ndarray,
+    m: int,
+    zb: np.ndarray,
+    eb: np.ndarray,
+    hyst: np.ndarray,
+    rows: np.ndarray,
+    play_state: np.ndarray,
+    thresholds: np.ndarray,
+    slopes: np.ndarray,
+    kinks: np.ndarray,
+    g_scratch: np.ndarray,
+    ztmp: np.ndarray,
+) -> bool:
+    """Is a guard of mode ``m`` crossed at the end ``zb`` of a walk, with ``v_h`` solved for it?
+
+    ``hyst``: ``[on, v_h at the segment's start, q_p there, the walk's dv_h, walked time,
+    the walk's charge, its sensitivity to dv_h]``. With hysteresis the state the walk
+    reached is corrected to the ``v_h`` slope whose charge balance holds over the walked
+    time (the walk is linear in that slope: ``z + (dv - dv_walk) e``), so that an event is
+    located where it is in the solution the step then computes, and is never undone by it.
+    ``rows``: the ``v_p`` and ``V_s + 2 V_D`` rows (see `_preferred_vh`).
+    """
+    if hyst[0] == 0.0:
+        return _first_crossed(guards, actions, m, zb) >= 0
+    vh, qp, dv_walk, walked_s, q, qe = hyst[1], hyst[2], hyst[3], hyst[4], hyst[5], hyst[6]
+    slope = qe / walked_s
+    pref = _preferred_vh(hyst, rows, m, zb, vh)
+    v1 = solve_play_voltage_into(
+        play_state, thresholds, slopes, slope, qp + q - dv_walk * qe - slope * vh, pref, kinks, g_scratch
+    )
+    shift = (v1 - vh) / walked_s - dv_walk
+    for a in range(zb.size):
+        ztmp[a] = zb[a] + shift * eb[a]
+    return _first_crossed(guards, actions, m, ztmp) >= 0
+
+
+@njit(cache=True)
+def _circuit_path(
+    phi: np.ndarray,
+    charge: np.ndarray,
+    forms: np.ndarray,
+    active: np.ndarray,
+    guards: np.ndarray,
+    actions: np.ndarray,
+    scan_level: np.ndarray,
+    mode: int,
+    tick0: np.int64,
+    tick_end: np.int64,
+    tick_s: float,
+    z: np.ndarray,
+    e: np.ndarray,
+    track: bool,
+    acc: np.ndarray,
+    zb: np.ndarray,
+    eb: np.ndarray,
+    check: bool,
+    hyst: np.ndarray,
+    rows: np.ndarray,
+    play_state: np.ndarray,
+    thresholds: np.ndarray,
+    slopes: np.ndarray,
+    kinks: np.ndarray,
+    g_scratch: np.ndarray,
+    ztmp: np.ndarray,
+) -> np.int64:
+    """Advance ``z`` (and ``e``) in mode ``mode`` from ``tick0`` towards ``tick_end`` (ticks of
+    ``tick_s``) until a guard is crossed; return the tick reached (the event's instant if one
+    was crossed). ``acc``: energies, charge and its sensitivity to ``dv_h`` over the walk."""
+    levels = phi.shape[1] - 1
+    nf = forms.shape[2]
+    tick = tick0
+    while tick < tick_end:
+        # the largest aligned binary block that fits, no longer than the mode's scan block
+        j = levels - scan_level[mode]
+        while j > 0 and ((tick & ((np.int64(1) << j) - 1)) != 0 or tick + (np.int64(1) << j) > tick_end):
+            j -= 1
+        lv = levels - j
+        for fine in range(lv, levels + 2):
+            step = min(fine, levels)
+            _propagate(phi, mode, step, z, zb)
+            if track:
+                _propagate(phi, mode, step, e, eb)
+            if check and fine <= levels:
+                hyst[4] = (tick + (np.int64(1) << (levels - step)) - tick0) * tick_s
+                hyst[5] = acc[nf] + _dot(charge[mode, step], z)
+                hyst[6] = acc[nf + 1] + _dot(charge[mode, step], e)
+                if _crossed(
+                    guards, actions, mode, zb, eb, hyst, rows, play_state, thresholds, slopes, kinks, g_scratch, ztmp
+                ):
+                    continue  # the crossing is in this block: try its first half
+            _accumulate(forms, active, charge, mode, step, z, e, track, acc)
+            z[:] = zb
+            if track:
+                e[:] = eb
+            tick += np.int64(1) << (levels - step)
+            if fine == lv:
+                break  # the whole block, nothing crossed
+            # bisecting: the first half held no crossing, the second half does; go on
+        else:
+            return tick  # took the finest step that crosses a guard: the event is at its end
+    return tick
+
+
+@njit(cache=True)
+def run_circuit_steps(
+    phi: np.ndarray,
+    charge: np.ndarray,
+    forms: np.ndarray,
+    active: np.ndarray,
+    guards: np.ndarray,
+    actions: np.ndarray,
+    scan_level: np.ndarray,
+    constants: np.ndarray,
+    force_row: np.ndarray,
+    voltage_row: np.ndarray,
+    clamp_row: np.ndarray,
+    known: np.ndarray,
+    state: np.ndarray,
+    hyst_state: np.ndarray,
+    play_state: np.ndarray,
+    thresholds: np.ndarray,
+    slopes: np.ndarray,
+    mode_state: np.ndarray,
+    detector: np.ndarray,
+    substeps: int,
+    step_s: float,
+    has_hysteresis: bool,
+    stored_diag: np.ndarray,
+    out_states: np.ndarray,
+    out_hyst: np.ndarray,
+    out_energy: np.ndarray,
+    out_dissipated: np.ndarray,
+    out_stored: np.ndarray,
+    out_mode: np.ndarray,
+    out_counts: np.ndarray,
+) -> None:
+    """Advance ``known.shape[0] - 1`` sample intervals of a circuit model (see above).
+
+    As `run_steps`, plus: ``mode_state[0]`` the circuit's mode, ``detector`` the switching
+    instants' peak detector (``[F_prev, last nonzero dF, last extremum, its sign (0 none),
+    samples seen]``). At each sample instant the detector may start a ring (MODEL.md
+    section 8). ``out_mode`` is the mode at the end of each interval, ``out_counts[:, 0]`` the
+    sensor wakes and ``out_counts[:, 1]`` the events located in it.
+    """
+    ns = state.size
+    nk = known.shape[1]
+    nz = phi.shape[2]
+    nf = forms.shape[2]
+    i_vh = ns + nk
+    i_dvh = nz - 1
+    i_l = ns - 2
+    i_vs = ns - 1
+    sub_s = step_s / substeps
+    kind = int(constants[CC_KIND])
+    min_swing = constants[CC_MIN_SWING]
+    levels = phi.shape[1] - 1
+    total_ticks = np.int64(1) << levels
+    z0 = np.zeros(nz)
+    z = np.zeros(nz)
+    z_seg = np.zeros(nz)
+    e = np.zeros(nz)
+    zb = np.zeros(nz)
+    eb = np.zeros(nz)
+    acc = np.zeros(nf + 4)
+    hyst = np.zeros(9)
+    hyst[7] = 1.0 if kind in (KIND_BRIDGE, KIND_SSHI_PARALLEL) else 0.0
+    hyst[8] = i_vh
+    rows = np.empty((2, nz))
+    rows[0] = voltage_row
+    rows[1] = clamp_row
+    ztmp = np.zeros(nz)
+    tick_s = sub_s / total_ticks
+    kinks = np.empty(2 * play_state.size)
+    g_scratch = np.empty(2 * play_state.size)
+    vh = hyst_state[0]
+    qp = hyst_state[1]
+    mode = int(mode_state[0])
+    refine = 0
+    for i in range(known.shape[0] - 1):
+        for m in range(nf):
+            out_energy[i, m] = 0.0
+        dissipated = 0.0
+        wakes = 0.0
+        events = 0.0
+        for sub in range(substeps):
+            frac = sub / substeps
+            for s in range(ns):
+                z0[s] = state[s]
+            for k in range(nk):
+                rate = (known[i + 1, k] - known[i, k]) / step_s
+                z0[ns + k] = known[i, k] + rate * frac * step_s
+                z0[ns + nk + 1 + k] = rate
+            z0[i_vh] = vh
+            z0[i_dvh] = 0.0
+            if sub == 0:
+                # the switching instants: a causal peak detector on the sampled force
+                force = _dot(force_row, z0)
+                seen = detector[4]
+                if seen > 0.0:
+                    d = force - detector[0]
+                    if d != 0.0:
+                        if detector[1] != 0.0 and d * detector[1] < 0.0:
+                            sign = 1.0 if detector[1] > 0.0 else -1.0  # a maximum at the previous sample
+                            if detector[3] != sign and abs(detector[0] - detector[2]) >= min_swing:
+                                detector[2] = detector[0]
+                                detector[3] = sign
+                                if kind != KIND_BRIDGE and mode <= 2:  # a ring in progress runs to its end
+                                    v = _dot(voltage_row, z0)
+                                    start = v != 0.0
+                                    if kind == KIND_SSHI_SERIES:  # the bridge in series must conduct
+                                        start = abs(v) > _dot(clamp_row, z0)
+                                    if start:
+                                        mode = 3 if v > 0.0 else 4
+                        detector[1] = d
+                else:
+                    detector[2] = force
+                detector[0] = force
+                detector[4] = seen + 1.0
+            # the sub-step in segments, each one mode with one v_h slope: a segment ends at
+            # the next block boundary of its mode's scan length, or at an event
+            z[:] = z0
+            tick = np.int64(0)
+            n_events = 0
+            dv = 0.0
+            while tick < total_ticks:
+                j = levels - max(scan_level[mode], refine)
+                refine = max(refine - 1, 0)
+                seg_end = min(((tick >> j) + 1) << j, total_ticks)
+                check = n_events < MAX_EVENTS_PER_SUBSTEP
+                aligned = (tick & ((np.int64(1) << j) - 1)) == 0 and seg_end - tick == np.int64(1) << j
+                z[i_vh] = vh
+                z_seg[:] = z
+                if has_hysteresis and aligned:  # one block: its charge row is in the table
+                    seg_level = levels - j
+                    seg_s = sub_s / (1 << seg_level)
+                    slope = charge[mode, seg_level, i_dvh] / seg_s
+                    q_base = _dot(charge[mode, seg_level], z)
+                    q_base -= charge[mode, seg_level, i_dvh] * z[i_dvh]
+                    pref = vh
+                    if mode == 0 and hyst[7] != 0.0:  # no current: the plant's end does not depend on v_h
+                        _propagate(phi, mode, seg_level, z, zb)
+                        pref = _preferred_vh(hyst, rows, mode, zb, vh)
+                    vh_next = solve_play_voltage_into(
+                        play_state, thresholds, slopes, slope, qp + q_base - slope * vh, pref, kinks, g_scratch
+                    )
+                    dv = (vh_next - vh) / seg_s
+                z[i_dvh] = dv if has_hysteresis else 0.0
+                e[:] = 0.0
+                e[i_dvh] = 1.0
+                acc[:] = 0.0
+                hyst[0] = 1.0 if has_hysteresis else 0.0
+                hyst[1] = vh
+                hyst[2] = qp
+                hyst[3] = dv
+                reached = _circuit_path(
+                    phi, charge, forms, active, guards, actions, scan_level, mode, tick, seg_end, tick_s, z, e,
+                    has_hysteresis, acc, zb, eb, check, hyst, rows, play_state, thresholds, slopes, kinks,
+                    g_scratch, ztmp,
+                )  # fmt: skip
+                if has_hysteresis and (reached < seg_end or not aligned):
+                    # the walked interval is not the tabled block: solve v_h at its end with
+                    # the walk's charge, affine in the slope of v_h, and walk it again
+                    walked_s = (reached - tick) * tick_s
+                    slope = acc[nf + 1] / walked_s
+                    offset = qp + acc[nf] - dv * acc[nf + 1] - slope * vh
+                    pref = _preferred_vh(hyst, rows, mode, z, vh)  # z: the walk's end
+                    vh_next = solve_play_voltage_into(
+                        play_state, thresholds, slopes, slope, offset, pref, kinks, g_scratch
+                    )
+                    dv = (vh_next - vh) / walked_s
+                    z[:] = z_seg
+                    z[i_dvh] = dv
+                    acc[:] = 0.0
+                    reached = _circuit_path(
+                        phi, charge, forms, active, guards, actions, scan_level, mode, tick, reached, tick_s, z, e,
+                        False, acc, zb, eb, False, hyst, rows, play_state, thresholds, slopes, kinks,
+                        g_scratch, ztmp,
+                    )  # fmt: skip
+                    vh_next = vh + dv * walked_s
+                if has_hysteresis:
+                    total = 0.0
+                    for j2 in range(play_state.size):
+                        q = play(vh_next, play_state[j2], thresholds[j2])
+                        dissipated += thresholds[j2] * slopes[j2] * abs(q - play_state[j2])
+                        play_state[j2] = q
+                        total += slopes[j2] * q
+                    qp = total
+                    vh = vh_next
+                else:
+                    qp += acc[nf]
+                if reached < seg_end or (check and _first_crossed(guards, actions, mode, z) >= 0):
+                    g = _first_crossed(guards, actions, mode, z)
+                    if g >= 0:
+                        action = actions[mode, g]
+                        nxt = _apply_action(action, z, e, acc, constants, i_l, i_vs, nf)
+                        if nxt >= 0:
+                            mode = nxt
+                        if has_hysteresis and (mode in (1, 2) or action == ACTION_BURST):
+                            # the bridge has just closed onto the storage, or the storage has just
+                            # dropped under it: a fast transient; solve v_h in fine segments first
+                            refine = REFINE_LEVEL
+                    n_events += 1
+                    acc[nf + 3] += 1.0
+                for m in range(nf):
+                    out_energy[i, m] += acc[m]
+                wakes += acc[nf + 2]
+                events += acc[nf + 3]
+                tick = reached
+            for s in range(ns):
+                state[s] = z[s]
+        for s in range(ns):
+            out_states[i, s] = state[s]
+        out_hyst[i, 0] = vh
+        out_hyst[i, 1] = qp
+        out_dissipated[i] = dissipated
+        stored = 0.0
+        for s in range(ns):
+            stored += stored_diag[s] * state[s] * state[s]
+        for j in range(play_state.size):
+            stored += 0.5 * slopes[j] * play_state[j] * play_state[j]
+        out_stored[i] = stored
+        out_mode[i] = mode
+        out_counts[i, 0] = wakes
+        out_counts[i, 1] = events
+    hyst_state[0] = vh
+    hyst_state[1] = qp
+    mode_state[0] = mode

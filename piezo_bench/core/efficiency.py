@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .integrate import simpson_integral
+from .params import CircuitParams
 
 __all__ = [
     'EfficiencyReport',
@@ -28,11 +29,13 @@ __all__ = [
     'IdealSignals',
     'MeasuredSignals',
     'PowerFigures',
+    'circuit_report',
     'cycle_bounds',
     'efficiency_report',
     'energy_balance',
     'ideal_figures',
     'measured_figures',
+    'storage_energy_j',
 ]
 
 FloatArray = NDArray[np.float64]
@@ -251,3 +254,53 @@ def efficiency_report(
         measured=None if measured is None else measured_figures(measured, period_s),
         energy_balance=energy_balance(ideal, float(stored[-1] - stored[0])),
     )
+
+
+def circuit_report(
+    params: CircuitParams,
+    duration_s: float,
+    electrical_j: float,
+    dc_load_j: float,
+    diodes_j: float,
+    switch_j: float,
+    storage_change_j: float,
+    inductor_change_j: float,
+    storage_voltage_v: float,
+    sensor_wakes: float,
+) -> dict[str, object]:
+    """The report's ``circuit`` object: parameters, powers, losses and the circuit's balance.
+
+    ``P_into_storage_W`` is what passed the rectifier (or converter) into the storage node:
+    the DC load's share plus the storage's gain; with a battery it is all ``P_dc_load_W``.
+    """
+    into_storage = dc_load_j + storage_change_j
+    residual = electrical_j - (dc_load_j + diodes_j + switch_j + storage_change_j + inductor_change_j)
+    scale = abs(dc_load_j) + abs(diodes_j) + abs(switch_j) + abs(storage_change_j) + abs(inductor_change_j)
+    per_s = 1.0 / duration_s if duration_s > 0.0 else math.nan
+    return {
+        'name': params.circuit,
+        'parameters': params.used_fields(),
+        'P_into_storage_W': into_storage * per_s,
+        'P_dc_load_W': dc_load_j * per_s,
+        'P_diodes_W': diodes_j * per_s,
+        'P_switch_W': switch_j * per_s,
+        'storage_voltage_V': storage_voltage_v,
+        'sensor_wakes': round(sensor_wakes),
+        'sensor_wakes_per_min': sensor_wakes * 60.0 * per_s,
+        'energy_balance': {
+            'electrical_J': electrical_j,
+            'dc_load_J': dc_load_j,
+            'diodes_J': diodes_j,
+            'switch_J': switch_j,
+            'storage_change_J': storage_change_j,
+            'inductor_change_J': inductor_change_j,
+            'residual_J': residual,
+            'relative_residual': abs(residual) / scale if scale > 0.0 else 0.0,
+        },
+    }
+
+
+def storage_energy_j(params: CircuitParams, storage_voltage_v: FloatArray | float) -> FloatArray:
+    """Energy in the storage capacitor [J] (0 for a battery: what it takes is the DC load's)."""
+    v = np.asarray(storage_voltage_v, dtype=np.float64)
+    return np.zeros_like(v) if params.holds_voltage else 0.5 * params.storage_f * v**2

@@ -10,18 +10,27 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .efficiency import EfficiencyReport, IdealSignals, MeasuredSignals, efficiency_report
+from .circuits import CircuitFrame, CircuitSimulator, build_circuit_model
+from .efficiency import (
+    EfficiencyReport,
+    IdealSignals,
+    MeasuredSignals,
+    circuit_report,
+    efficiency_report,
+    storage_energy_j,
+)
 from .errors import ParameterError, require_positive
 from .measurement import MeasurementChain
-from .params import DaqParams, LoadParams, QuarterCarParams, RoadParams, TransducerParams
+from .params import CircuitParams, DaqParams, LoadParams, QuarterCarParams, RoadParams, TransducerParams
 from .quarter_car import QuarterCarPlant, StackLaw, build_road_model, residual_force
 from .road import ProfileRoad, RoadGenerator
-from .stepping import StepFrame, StepSimulator, concatenate_frames
+from .stepping import CoupledModel, StepFrame, StepSimulator, concatenate_frames
 from .transducer import build_force_driven_model
 from .utm import Excitation, ProfileExcitation
 
@@ -52,6 +61,7 @@ class SimulationResult:
     report: EfficiencyReport
     wall_time_s: float
     parameters: dict[str, object] = field(default_factory=dict)
+    circuit: dict[str, object] | None = None  # the report's circuit object (`circuit_report`)
 
     @property
     def time_s(self) -> FloatArray:
@@ -81,7 +91,7 @@ def _sample_count(duration_s: float, sample_period_s: float) -> int:
 
 def _finish(
     scenario: str,
-    sim: StepSimulator,
+    sim: StepSimulator | CircuitSimulator,
     frame: StepFrame,
     daq: DaqParams | None,
     period_s: float | None,
@@ -118,6 +128,15 @@ def _finish(
         measured = MeasuredSignals(h, m.force, m.velocity, m.voltage, m.current)
         parameters['adc_clipped_samples'] = dict(chain.clipped_total)
     report = efficiency_report(ideal, measured, period_s, frame.stored_energy)
+    circuit = parameters.get('circuit')
+    summary = None
+    if isinstance(frame, CircuitFrame):
+        assert isinstance(circuit, CircuitParams)
+        signals.update(_circuit_signals(frame))
+        summary = _circuit_summary(circuit, frame, report.duration_s)
+    elif isinstance(circuit, CircuitParams):  # the resistor: all it takes is its DC load's
+        e_ele = float(np.sum(frame.energy[:, 1]))
+        summary = circuit_report(circuit, report.duration_s, e_ele, e_ele, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     return SimulationResult(
         scenario=scenario,
         sample_period_s=h,
@@ -125,7 +144,60 @@ def _finish(
         report=report,
         wall_time_s=time.perf_counter() - started,
         parameters=parameters,
+        circuit=summary,
     )
+
+
+def _circuit_signals(frame: CircuitFrame) -> dict[str, FloatArray]:
+    assert frame.circuit is not None
+    return {
+        'storage_voltage': frame.storage_voltage,
+        'storage_energy': storage_energy_j(frame.circuit.params, frame.storage_voltage),
+        'inductor_current': frame.inductor_current,
+        'circuit_mode': frame.modes.astype(np.float64),
+        'step_dc_load_J': frame.energy[:, 3],
+        'step_diodes_J': frame.energy[:, 4],
+        'step_switch_J': frame.energy[:, 5],
+        'sensor_wakes': frame.wakes,
+    }
+
+
+def _circuit_summary(params: CircuitParams, frame: CircuitFrame, duration_s: float) -> dict[str, object]:
+    totals = np.sum(frame.energy, axis=0)
+    storage = storage_energy_j(params, frame.storage_voltage[[0, -1]])
+    i_l = frame.inductor_current[[0, -1]]
+    return circuit_report(
+        params,
+        duration_s,
+        electrical_j=float(totals[1]),
+        dc_load_j=float(totals[3]),
+        diodes_j=float(totals[4]),
+        switch_j=float(totals[5]),
+        storage_change_j=float(storage[1] - storage[0]),
+        inductor_change_j=float(0.5 * params.inversion_inductance_h * (i_l[1] ** 2 - i_l[0] ** 2)),
+        storage_voltage_v=float(frame.storage_voltage[-1]),
+        sensor_wakes=float(np.sum(frame.wakes)),
+    )
+
+
+def _stack_simulator(
+    plant: Callable[[float], CoupledModel], circuit: CircuitParams | None, load: LoadParams, h: float, substeps: int
+) -> StepSimulator | CircuitSimulator:
+    """The plant closed by its circuit: a resistor is a conductance of the plant itself."""
+    if circuit is None or circuit.is_resistive:
+        return StepSimulator(plant(load.conductance_s), h, substeps)
+    return CircuitSimulator(build_circuit_model(plant(0.0), circuit), h, substeps)
+
+
+def _concatenate(frames: list[StepFrame]) -> StepFrame:
+    circuit_frames = [f for f in frames if isinstance(f, CircuitFrame)]
+    return CircuitFrame.concatenate(circuit_frames) if circuit_frames else concatenate_frames(frames)
+
+
+def _load_of(load: LoadParams | None, circuit: CircuitParams | None) -> LoadParams:
+    if circuit is not None and circuit.is_resistive:
+        return LoadParams(circuit.resistance_ohm)
+    return load or LoadParams()
 
 
 def simulate_utm(
@@ -136,8 +208,9 @@ def simulate_utm(
     daq: DaqParams | None = None,
     sample_rate_hz: float = 1000.0,
     substeps: int = 1,
+    circuit: CircuitParams | None = None,
 ) -> SimulationResult:
-    """The stack in the UTM: prescribed force, leads on the resistive load.
+    """The stack in the UTM: prescribed force, leads on the resistive load or a ``circuit``.
 
     Parameters
     ----------
@@ -151,15 +224,17 @@ def simulate_utm(
         Bench sample rate [Hz].
     substeps : int
         Exact sub-steps per sample (for convergence studies).
+    circuit : CircuitParams, optional
+        An interface circuit of MODEL.md section 8 in place of ``load``.
     """
     started = time.perf_counter()
     transducer = transducer or TransducerParams()
-    load = load or LoadParams()
+    load = _load_of(load, circuit)
     require_positive('sample_rate_hz', sample_rate_hz)
     h = 1.0 / sample_rate_hz
     n = _sample_count(duration_s, h)
     force = excitation.force(_sample_times(n, h))
-    sim = StepSimulator(build_force_driven_model(transducer, load.conductance_s), h, substeps)
+    sim = _stack_simulator(lambda g: build_force_driven_model(transducer, g), circuit, load, h, substeps)
     period = getattr(excitation, 'period_s', None)
     if isinstance(excitation, ProfileExcitation):
         period = excitation.period_s
@@ -172,7 +247,7 @@ def simulate_utm(
         period,
         {},
         started,
-        {'excitation': excitation, 'load': load, 'transducer': transducer},
+        {'excitation': excitation, 'load': load, 'transducer': transducer, 'circuit': circuit},
     )
 
 
@@ -191,6 +266,7 @@ def simulate_road(
     load: LoadParams | None = None,
     daq: DaqParams | None = None,
     substeps: int = 1,
+    circuit: CircuitParams | None = None,
 ) -> SimulationResult:
     """Quarter car with the stack in the strut over a road, all coupled in one exact step.
 
@@ -204,17 +280,19 @@ def simulate_road(
         Table 7 car, Table 5 stack, 51.43 kOhm load, dSpace chain by default.
     substeps : int
         Exact sub-steps per sample (for convergence studies).
+    circuit : CircuitParams, optional
+        An interface circuit of MODEL.md section 8 in place of ``load``.
     """
     started = time.perf_counter()
     road = road if road is not None else RoadParams()
     car = car or QuarterCarParams()
     transducer = transducer or TransducerParams()
-    load = load or LoadParams()
+    load = _load_of(load, circuit)
     source, sample_rate = _road_source(road)
     h = 1.0 / sample_rate
     n = _sample_count(duration_s, h)
     road_frame = source.generate(n)
-    sim = StepSimulator(build_road_model(car, transducer, load.conductance_s), h, substeps)
+    sim = _stack_simulator(lambda g: build_road_model(car, transducer, g), circuit, load, h, substeps)
     frame = sim.advance(road_frame.height[:, None])
     extra = {
         'road_height': road_frame.height,
@@ -230,7 +308,7 @@ def simulate_road(
         None,
         extra,
         started,
-        {'road': road, 'car': car, 'load': load, 'transducer': transducer},
+        {'road': road, 'car': car, 'load': load, 'transducer': transducer, 'circuit': circuit},
     )
 
 
@@ -243,6 +321,7 @@ def simulate_road_split(
     daq: DaqParams | None = None,
     frame_size: int = 100,
     residual_lag_frames: int = 2,
+    circuit: CircuitParams | None = None,
 ) -> SimulationResult:
     """The node bench's coupling, in one process: quarter car and stack split into frames.
 
@@ -259,12 +338,12 @@ def simulate_road_split(
     road = road if road is not None else RoadParams()
     car = car or QuarterCarParams()
     transducer = transducer or TransducerParams()
-    load = load or LoadParams()
+    load = _load_of(load, circuit)
     source, sample_rate = _road_source(road)
     h = 1.0 / sample_rate
     n = _sample_count(duration_s, h)
     plant = QuarterCarPlant(car, h, StackLaw.of(transducer))
-    sim = StepSimulator(build_force_driven_model(transducer, load.conductance_s), h)
+    sim = _stack_simulator(lambda g: build_force_driven_model(transducer, g), circuit, load, h, 1)
     heights, x1, x2, frames = [], [], [], []
     residuals = [np.zeros(frame_size)] * residual_lag_frames  # those of frames k - lag .. k - 1
     for first in range(0, n, frame_size):
@@ -287,10 +366,17 @@ def simulate_road_split(
     return _finish(
         'road',
         sim,
-        concatenate_frames(frames),
+        _concatenate(frames),
         daq if daq is not None else DaqParams(sample_rate_hz=sample_rate),
         None,
         extra,
         started,
-        {'road': road, 'car': car, 'load': load, 'transducer': transducer, 'coupling': 'frame-lagged residual'},
+        {
+            'road': road,
+            'car': car,
+            'load': load,
+            'transducer': transducer,
+            'circuit': circuit,
+            'coupling': 'frame-lagged residual',
+        },
     )

@@ -1,4 +1,4 @@
-"""The resistive harvesting load (MODEL.md section 2).
+"""The resistive harvesting load (MODEL.md section 2) and the circuits' port law (section 8).
 
 ``i_p = v_p / R_load``; harvested power ``v_p^2 / R_load``. The load is described to the
 transducer by its port law ``i_p = G v_p`` so that the stack can close its electrical port
@@ -8,14 +8,14 @@ voltage it sees.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .params import LoadParams
+from .params import CircuitParams, LoadParams
 
-__all__ = ['HarvestFrame', 'ResistiveLoad']
+__all__ = ['HarvestFrame', 'ResistiveLoad', 'law_of', 'port_current']
 
 FloatArray = NDArray[np.float64]
 
@@ -61,3 +61,27 @@ class ResistiveLoad:
         else:
             energy = np.zeros(0)
         return HarvestFrame(current=current, power=power, energy=energy)
+
+
+def port_current(
+    params: CircuitParams, mode: FloatArray, voltage: FloatArray, storage_voltage: FloatArray, inductor: FloatArray
+) -> FloatArray:
+    """The circuit's port law at sample instants: ``i_p`` from its mode and state (MODEL.md 8).
+
+    Mode 0: blocked (0); 1 / 2: the bridge conducting, ``(v_p -+ (V_s + 2 V_D)) / (2 R_on)``;
+    3 / 4: the inductor ring, ``i_L``. This is what the harvester holds the transducer's
+    current to, frame by frame.
+    """
+    m = np.asarray(mode).astype(np.int64)
+    v = np.asarray(voltage, dtype=np.float64)
+    clamp = np.asarray(storage_voltage, dtype=np.float64) + 2.0 * params.diode_drop_v
+    r = 2.0 * params.diode_resistance_ohm
+    current = np.zeros_like(v)
+    current = np.where(m == 1, (v - clamp) / r, current)
+    current = np.where(m == 2, (v + clamp) / r, current)
+    return np.asarray(np.where(m >= 3, inductor, current), dtype=np.float64)
+
+
+def law_of(params: CircuitParams) -> dict[str, float | str]:
+    """The circuit's port law as ``/load/law`` announces it: every parameter, SI units."""
+    return dict(asdict(params))

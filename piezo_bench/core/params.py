@@ -18,8 +18,11 @@ from .errors import (
 )
 
 __all__ = [
+    'CIRCUITS',
+    'DC_LOADS',
     'LAB_LOADS_OHM',
     'ROAD_CLASS_S0_M3',
+    'CircuitParams',
     'DaqParams',
     'HysteresisParams',
     'LoadParams',
@@ -41,6 +44,10 @@ ROAD_CLASS_S0_M3: dict[str, float] = {
     'H': 65536e-6,
 }
 
+#: The circuits of MODEL.md section 8.
+CIRCUITS: tuple[str, ...] = ('resistive', 'bridge', 'sshi_parallel', 'sshi_series', 'sece')
+#: What drains the storage capacitor.
+DC_LOADS: tuple[str, ...] = ('battery', 'resistor', 'sensor')
 #: The three load resistors of the lab (section 4.1) [Ohm].
 LAB_LOADS_OHM: tuple[float, ...] = (51.43e3, 97.78e3, 143.8e3)
 
@@ -153,6 +160,101 @@ class LoadParams:
     def conductance_s(self) -> float:
         """The load's port law ``i_p = G v_p``: ``G = 1 / R`` [S] (0 for an open circuit)."""
         return 0.0 if math.isinf(self.resistance_ohm) else 1.0 / self.resistance_ohm
+
+
+@dataclass(frozen=True)
+class CircuitParams:
+    """An interface circuit with its storage and DC load (MODEL.md section 8; SI units).
+
+    ``resistive`` uses ``resistance_ohm`` only; the others use the storage, the DC load
+    (``dc_load``: ``battery`` held at ``battery_v``, ``resistor`` ``dc_load_ohm``, or the
+    ``sensor`` node) and the non-idealities they name.
+    """
+
+    circuit: str = 'resistive'
+    resistance_ohm: float = 51.43e3
+    storage_f: float = 100e-6
+    initial_storage_v: float = 0.0
+    dc_load: str = 'resistor'
+    battery_v: float = 0.0
+    dc_load_ohm: float = 100e3
+    sensor_on_v: float = 3.0
+    sensor_burst_j: float = 100e-6
+    sensor_quiescent_a: float = 2e-6
+    diode_drop_v: float = 0.2
+    diode_resistance_ohm: float = 1.0
+    gamma: float = 0.75
+    inversion_inductance_h: float = 47e-3
+    conversion_efficiency: float = 0.8
+    min_swing_n: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.circuit not in CIRCUITS:
+            msg = f'unknown circuit {self.circuit!r} (known: {", ".join(CIRCUITS)})'
+            raise ParameterError(msg)
+        if self.dc_load not in DC_LOADS:
+            msg = f'unknown dc_load {self.dc_load!r} (known: {", ".join(DC_LOADS)})'
+            raise ParameterError(msg)
+        if not (isinstance(self.resistance_ohm, (int, float)) and self.resistance_ohm > 0.0):  # inf: open leads
+            msg = f'resistance_ohm must be > 0, got {self.resistance_ohm!r}'
+            raise ParameterError(msg)
+        for name in ('storage_f', 'dc_load_ohm', 'diode_resistance_ohm', 'inversion_inductance_h'):
+            require_positive(name, getattr(self, name))
+        for name in ('initial_storage_v', 'diode_drop_v', 'min_swing_n', 'sensor_quiescent_a'):
+            require_non_negative(name, getattr(self, name))
+        require_finite('gamma', self.gamma)
+        if not 0.0 <= self.gamma < 1.0:
+            msg = f'gamma (inversion factor) must be in [0, 1), got {self.gamma!r}'
+            raise ParameterError(msg)
+        require_finite('conversion_efficiency', self.conversion_efficiency)
+        if not 0.0 < self.conversion_efficiency <= 1.0:
+            msg = f'conversion_efficiency must be in (0, 1], got {self.conversion_efficiency!r}'
+            raise ParameterError(msg)
+        require_non_negative('battery_v', self.battery_v)
+        if self.dc_load == 'battery' and self.battery_v <= 0.0:
+            msg = f'dc_load battery needs battery_v > 0, got {self.battery_v!r}'
+            raise ParameterError(msg)
+        if self.dc_load != 'battery' and self.battery_v != 0.0:
+            msg = f'battery_v = {self.battery_v!r} V is given, but the DC load is {self.dc_load!r}, not a battery'
+            raise ParameterError(msg)
+        if self.dc_load == 'sensor':
+            require_positive('sensor_on_v', self.sensor_on_v)
+            require_positive('sensor_burst_j', self.sensor_burst_j)
+            full = 0.5 * self.storage_f * self.sensor_on_v**2
+            if self.sensor_burst_j >= full:
+                msg = (
+                    f'sensor_burst_j = {self.sensor_burst_j!r} J is not below the storage energy at '
+                    f'sensor_on_v, {full:.4g} J: the sensor node could never wake'
+                )
+                raise ParameterError(msg)
+
+    @property
+    def is_resistive(self) -> bool:
+        return self.circuit == 'resistive'
+
+    @property
+    def holds_voltage(self) -> bool:
+        """``V_s`` is held (a battery): the closed forms' case."""
+        return self.dc_load == 'battery'
+
+    def used_fields(self) -> dict[str, float | str]:
+        """The parameters this circuit uses, by name (what its report and its law show)."""
+        if self.is_resistive:
+            return {'circuit': self.circuit, 'resistance_ohm': self.resistance_ohm}
+        names = ['circuit', 'dc_load']
+        if self.dc_load == 'battery':
+            names.append('battery_v')
+        else:
+            names += ['storage_f', 'initial_storage_v']
+            names += ['dc_load_ohm'] if self.dc_load == 'resistor' else []
+            names += ['sensor_on_v', 'sensor_burst_j', 'sensor_quiescent_a'] if self.dc_load == 'sensor' else []
+        if self.circuit != 'sece':
+            names += ['diode_drop_v', 'diode_resistance_ohm']
+        if self.circuit in ('sshi_parallel', 'sshi_series'):
+            names += ['gamma', 'inversion_inductance_h', 'min_swing_n']
+        if self.circuit == 'sece':
+            names += ['inversion_inductance_h', 'conversion_efficiency', 'min_swing_n']
+        return {name: getattr(self, name) for name in names}
 
 
 @dataclass(frozen=True)

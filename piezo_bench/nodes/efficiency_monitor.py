@@ -15,8 +15,9 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import String, UInt64
 
-from ..contract import TOPICS
-from ..core.efficiency import IdealSignals, MeasuredSignals, efficiency_report
+from ..contract import TOPICS, parse_law
+from ..core.efficiency import IdealSignals, MeasuredSignals, circuit_report, efficiency_report
+from ..core.params import CircuitParams
 from ..frames import Frame, FrameJoiner
 from ..jsonio import json_safe
 from .bench_node import BenchNode
@@ -39,10 +40,11 @@ class EfficiencyMonitorNode(BenchNode):
         self.diagnostic_every = int(
             self._declare('diagnostic_every', 10, 'frames between /efficiency messages', (1, 10**6))
         )
-        topics = ['/stack/energy', '/load/current'] + (['/daq/measured'] if self.use_measured else [])
-        self.joiner = FrameJoiner(tuple(topics), self._on_frames)
-        for topic in topics:
-            self.subscribe_frames(topic, lambda frame, topic=topic: self.joiner.add(topic, frame), polled=True)
+        self.joiner: FrameJoiner | None = None  # made once the harvester's law says its inputs
+        self.circuit: CircuitParams | None = None
+        self._storage_first: Frame | None = None
+        self._storage_last: Frame | None = None
+        self.create_subscription(String, '/load/law', self._on_law, topic_qos('/load/law'))
         self._chunks: dict[str, list[np.ndarray]] = {
             name: [] for name in (*IDEAL_CHANNELS, 'power_W', 'energy_J', *(f'm_{c}' for c in MEASURED_CHANNELS))
         }
@@ -57,8 +59,26 @@ class EfficiencyMonitorNode(BenchNode):
         self._samples = 0
         self._t_last = 0.0
 
+    def _on_law(self, msg: String) -> None:
+        if self.joiner is not None:
+            return
+        try:
+            self.circuit = CircuitParams(**parse_law(msg.data))  # type: ignore[arg-type]
+        except (ValueError, TypeError) as exc:
+            self.fail(f'load law rejected: {exc}')
+        topics = ['/stack/energy', '/load/current'] + (['/daq/measured'] if self.use_measured else [])
+        topics += [] if self.circuit.is_resistive else ['/harvester/storage']
+        joiner = FrameJoiner(tuple(topics), self._on_frames)
+        self.joiner = joiner
+        for topic in topics:
+            self.subscribe_frames(topic, lambda frame, topic=topic: joiner.add(topic, frame), polled=True)
+
     def _on_frames(self, sequence: int, frames: dict[str, Frame]) -> None:
         energy = frames['/stack/energy']
+        storage = frames.get('/harvester/storage')
+        if storage is not None:
+            self._storage_first = self._storage_first or storage
+            self._storage_last = storage
         load = frames['/load/current']
         if self._period is None:
             self._period = energy.period_s
@@ -105,7 +125,9 @@ class EfficiencyMonitorNode(BenchNode):
         self._maybe_finish()
 
     def _maybe_finish(self) -> None:
-        if self._report_sent or self._total_frames is None or self.joiner.next_sequence < self._total_frames:
+        if self._report_sent or self._total_frames is None or self.joiner is None:
+            return
+        if self.joiner.next_sequence < self._total_frames:
             return
         report = self.build_report()
         self.report_pub.publish(String(data=json.dumps(json_safe(report))))
@@ -132,7 +154,34 @@ class EfficiencyMonitorNode(BenchNode):
             )
         report = efficiency_report(ideal, measured, self.period_s, data['stored_J']).to_dict()
         report['harvested_J'] = float(data['energy_J'][-1]) if data['energy_J'].size else 0.0
+        if self.circuit is not None:
+            report['circuit'] = self._circuit_report(report['duration_s'], float(np.sum(data['electrical_J'])))
         return report
+
+    def _circuit_report(self, duration_s: float, electrical_j: float) -> dict[str, Any]:
+        assert self.circuit is not None
+        first, last = self._storage_first, self._storage_last
+        if self.circuit.is_resistive or first is None or last is None:  # the resistor takes it all
+            return circuit_report(self.circuit, duration_s, electrical_j, electrical_j, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+        def end(frame: Frame, channel: str, index: int) -> float:
+            return float(frame.channel(channel)[index])
+
+        inductance = self.circuit.inversion_inductance_h
+        return circuit_report(
+            self.circuit,
+            duration_s,
+            electrical_j=electrical_j,
+            dc_load_j=end(last, 'dc_load_J', -1),
+            diodes_j=end(last, 'diodes_J', -1),
+            switch_j=end(last, 'switch_J', -1),
+            storage_change_j=end(last, 'storage_J', -1) - end(first, 'storage_J', 0),
+            inductor_change_j=0.5
+            * inductance
+            * (end(last, 'inductor_current_A', -1) ** 2 - end(first, 'inductor_current_A', 0) ** 2),
+            storage_voltage_v=end(last, 'storage_voltage_V', -1),
+            sensor_wakes=end(last, 'sensor_wakes', -1),
+        )
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,32 +1,62 @@
-"""harvester: the resistive load. Voltage in; current, harvested power and energy out."""
+"""harvester: the load on the stack's leads, a resistor or an interface circuit (MODEL.md 8).
+
+It announces its law once on the latched ``/load/law`` (JSON: ``circuit`` and its
+parameters), which the transducer closes its electrical port with inside every step. The
+resistor then takes the voltage frames and returns its current ``v_p / R``, power and
+energy. An interface circuit (``circuit.circuit:=bridge|sshi_parallel|sshi_series|sece``)
+also takes the state the transducer's step closed it with (``/stack/circuit``), holds that
+current to its own port law sample by sample, and publishes its storage (``/harvester/
+storage``: storage voltage and energy, the energy so far into the DC load, the diodes and
+the switch, the sensor node's wakes).
+"""
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
-from std_msgs.msg import Float64
+import numpy as np
+from std_msgs.msg import String
 
 from ..core import LoadParams, ResistiveLoad
-from ..frames import Frame
+from ..core.harvester import law_of, port_current
+from ..core.params import CircuitParams
+from ..frames import Frame, FrameJoiner
 from .bench_node import BenchNode
 from .lifecycle import run_node
 from .parameters import declare_dataclass
 from .qos import topic_qos
 
-__all__ = ['HarvesterNode', 'main']
+__all__ = ['CURRENT_TOLERANCE', 'HarvesterNode', 'main']
+
+#: Relative disagreement between the transducer's current and the circuit's own law that stops the run.
+CURRENT_TOLERANCE = 1e-9
 
 
 class HarvesterNode(BenchNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('harvester', **kwargs)
         self.params: LoadParams = declare_dataclass(self, LoadParams, 'load.')
-        self.load = ResistiveLoad(self.params, 1.0 / self.sample_rate_hz)
-        law = self.create_publisher(Float64, '/load/law', topic_qos('/load/law'))
-        law.publish(Float64(data=self.load.conductance_s))
+        self.circuit: CircuitParams = declare_dataclass(
+            self, CircuitParams, 'circuit.', given={'resistance_ohm': self.params.resistance_ohm}
+        )
+        h = 1.0 / self.sample_rate_hz
+        self.load = ResistiveLoad(self.params, h)
+        law = self.create_publisher(String, '/load/law', topic_qos('/load/law'))
+        law.publish(String(data=json.dumps(law_of(self.circuit))))
         self._law_pub = law
         self.current_pub = self.frame_publisher('/load/current')
-        self.subscribe_frames('/stack/voltage', self._on_voltage, polled=True)  # no loop waits on the load
         self._next = 0
+        if self.circuit.is_resistive:
+            self.subscribe_frames('/stack/voltage', self._on_voltage, polled=True)  # no loop waits on the load
+            return
+        self.storage_pub = self.frame_publisher('/harvester/storage')
+        self._totals = np.zeros(4)  # energy so far into the DC load, the diodes, the switch; wakes
+        self._energy_j = 0.0
+        self._last_power: float | None = None
+        self.joiner = FrameJoiner(('/stack/voltage', '/stack/circuit'), self._on_port)
+        for topic in self.joiner.topics:
+            self.subscribe_frames(topic, lambda frame, topic=topic: self._join(topic, frame), polled=True)
 
     def _on_voltage(self, frame: Frame) -> None:
         if frame.sequence != self._next:
@@ -47,6 +77,55 @@ class HarvesterNode(BenchNode):
         )
         self.last_sequence = frame.sequence
         self._next += 1
+
+    def _join(self, topic: str, frame: Frame) -> None:
+        if frame.sequence >= self._next:
+            self.joiner.add(topic, frame)
+
+    def _on_port(self, sequence: int, frames: dict[str, Frame]) -> None:
+        voltage_frame, state = frames['/stack/voltage'], frames['/stack/circuit']
+        voltage = voltage_frame.channel('voltage_V')
+        storage_v = state.channel('storage_voltage_V')
+        inductor = state.channel('inductor_current_A')
+        current = port_current(self.circuit, state.channel('mode'), voltage, storage_v, inductor)
+        theirs = state.channel('current_A')
+        scale = max(float(np.max(np.abs(current))), 1e-15)
+        if theirs.shape != current.shape or float(np.max(np.abs(theirs - current))) > CURRENT_TOLERANCE * scale:
+            worst = int(np.argmax(np.abs(theirs - current)))
+            self.fail(
+                f'the transducer closed frame {sequence} with a current the {self.circuit.circuit} law does not give '
+                f'(sample {worst}: {theirs[worst]:.6g} A, the law {current[worst]:.6g} A)'
+            )
+        power = voltage * current
+        previous = power[0] if self._last_power is None else self._last_power
+        steps = 0.5 * (np.concatenate([[previous], power[:-1]]) + power) * voltage_frame.period_s
+        energy = self._energy_j + np.cumsum(steps)
+        self._energy_j, self._last_power = float(energy[-1]), float(power[-1])
+        t0, h = voltage_frame.t0_s, voltage_frame.period_s
+        self.publish_frame(
+            self.current_pub, Frame.of(sequence, t0, h, current_A=current, power_W=power, energy_J=energy)
+        )
+        steps_in = np.column_stack([state.channel(c) for c in ('dc_load_J', 'diodes_J', 'switch_J', 'sensor_wakes')])
+        totals = self._totals + np.cumsum(steps_in, axis=0)
+        self._totals = totals[-1].copy()
+        stored = np.zeros_like(storage_v) if self.circuit.holds_voltage else 0.5 * self.circuit.storage_f * storage_v**2
+        self.publish_frame(
+            self.storage_pub,
+            Frame.of(
+                sequence,
+                t0,
+                h,
+                storage_voltage_V=storage_v,
+                storage_J=stored,
+                dc_load_J=totals[:, 0],
+                diodes_J=totals[:, 1],
+                switch_J=totals[:, 2],
+                inductor_current_A=inductor,
+                sensor_wakes=totals[:, 3],
+            ),
+        )
+        self.last_sequence = sequence
+        self._next = sequence + 1
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,8 +1,11 @@
 """transducer: the PE two-port. Force in; displacement/velocity and voltage out.
 
-The electrical port is closed inside every step with the load's announced port law
-(``/load/law``: ``i_p = G v_p``), so splitting the load into its own node does not change
-the physics; the harvester's current is checked against it frame by frame. Likewise the
+The electrical port is closed inside every step with the harvester's announced circuit law
+(``/load/law``: the resistor's ``i_p = v_p / R``, or an interface circuit of MODEL.md
+section 8 with its parameters, whose diodes and rings switch at their exact instants inside
+the step), so splitting the load into its own node does not change the physics; the
+harvester's current is checked against it frame by frame, and with a circuit the state the
+step closed it with goes out on ``/stack/circuit`` for the harvester to check in turn. Likewise the
 stack announces its own mechanical port law (``/stack/law``: ``m``, ``b``, ``k + T^2/C``)
 for the quarter car, and sends with its motion the slow residual force ``T v_t - (T^2/C) x``
 that the law leaves out.
@@ -10,20 +13,23 @@ that the law leaves out.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
-from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
+from ..contract import parse_law
 from ..core import (
     HysteresisParams,
+    ParameterError,
     StackLaw,
     StepSimulator,
     TransducerParams,
     build_force_driven_model,
     warm_up_kernels,
 )
+from ..core.circuits import CircuitFrame, CircuitSimulator, build_circuit_model
+from ..core.params import CircuitParams, LoadParams
 from ..core.quarter_car import residual_force
 from ..frames import Frame, encode_into
 from .bench_node import BenchNode
@@ -48,8 +54,9 @@ class TransducerNode(BenchNode):
         self.check_load_current = bool(
             self._declare('check_load_current', True, "check the harvester's current against G v_p every frame")
         )
-        self.sim: StepSimulator | None = None
-        self.conductance_s: float | None = None
+        self.sim: StepSimulator | CircuitSimulator | None = None
+        self.law: dict[str, object] | None = None
+        self.circuit_pub: Any = None
         self._force: dict[int, Frame] = {}
         self._law_current: dict[int, np.ndarray] = {}  # G v_p of each voltage frame sent
         self._next = 0
@@ -72,23 +79,34 @@ class TransducerNode(BenchNode):
                 MultiArrayDimension,
             )
         )
-        self.create_subscription(Float64, '/load/law', self._on_law, topic_qos('/load/law'))
+        self.create_subscription(String, '/load/law', self._on_law, topic_qos('/load/law'))
         self.subscribe_frames('/stack/force', self._on_force)
         if self.check_load_current:
             self.subscribe_frames('/load/current', self._on_current, polled=True)  # a check: nothing waits on it
         warm_up_kernels()  # numba's cache load belongs to start-up, not to the first frame
 
-    def _on_law(self, msg: Float64) -> None:
-        g = float(msg.data)
-        if not math.isfinite(g) or g < 0.0:
-            self.fail(f'load port law G = {g!r} S is not a conductance >= 0')
-        if self.conductance_s is not None:
-            if g != self.conductance_s:
-                self.fail(f'the load changed its port law mid-run ({self.conductance_s} -> {g} S)')
+    def _on_law(self, msg: String) -> None:
+        try:
+            law = parse_law(msg.data)
+            circuit = CircuitParams(**law)  # type: ignore[arg-type]
+        except (ValueError, TypeError) as exc:  # ParameterError is a ValueError
+            self.fail(f'load law rejected: {exc}')
+        if self.law is not None:
+            if law != self.law:
+                self.fail(f'the load changed its law mid-run ({self.law} -> {law})')
             return
-        self.conductance_s = g
-        model = build_force_driven_model(self.params, g)
-        self.sim = StepSimulator(model, 1.0 / self.sample_rate_hz, self.substeps)
+        self.law = law
+        h = 1.0 / self.sample_rate_hz
+        try:
+            if circuit.is_resistive:
+                g = LoadParams(circuit.resistance_ohm).conductance_s
+                self.sim = StepSimulator(build_force_driven_model(self.params, g), h, self.substeps)
+            else:
+                model = build_circuit_model(build_force_driven_model(self.params, 0.0), circuit)
+                self.sim = CircuitSimulator(model, h, self.substeps)
+                self.circuit_pub = self.frame_publisher('/stack/circuit')
+        except ParameterError as exc:
+            self.fail(f'load law rejected: {exc}')
         self._advance()
 
     def _on_force(self, frame: Frame) -> None:
@@ -122,6 +140,25 @@ class TransducerNode(BenchNode):
                 ),
             )
             self.publish_frame(self.voltage_pub, Frame.of(k, t0, h, voltage_V=voltage))
+            current = None
+            if isinstance(out, CircuitFrame):
+                current = out.output('current')
+                self.publish_frame(
+                    self.circuit_pub,
+                    Frame.of(
+                        k,
+                        t0,
+                        h,
+                        current_A=current,
+                        mode=out.modes.astype(np.float64),
+                        inductor_current_A=out.inductor_current,
+                        storage_voltage_V=out.storage_voltage,
+                        dc_load_J=out.energy[:, 3],
+                        diodes_J=out.energy[:, 4],
+                        switch_J=out.energy[:, 5],
+                        sensor_wakes=out.wakes,
+                    ),
+                )
             self.publish_frame(
                 self.energy_pub,
                 Frame.of(
@@ -141,8 +178,10 @@ class TransducerNode(BenchNode):
                 # model's own current, which is G v_p too but is summed from the states in
                 # another order: once the current has decayed far below the states (a step
                 # after a few RC times) their rounding alone exceeded the tolerance
-                assert self.conductance_s is not None  # the model was built with it
-                self._law_current[k] = self.conductance_s * voltage
+                if current is None:  # the resistor
+                    assert self.law is not None  # the model was built with it
+                    current = LoadParams(float(self.law['resistance_ohm'])).conductance_s * voltage  # type: ignore[arg-type]
+                self._law_current[k] = current
             self.last_sequence = k
             self._next += 1
 

@@ -1,0 +1,525 @@
+"""Harvesting interface circuits on the stack's terminals (MODEL.md section 8).
+
+The circuit sits on ``(v_p, i_p)``, after the hysteresis element, and ends in a storage
+capacitor ``C_s`` at ``V_s`` drained by a DC load. Every circuit is piecewise linear: in
+each *mode* (diodes off, bridge conducting one way or the other, the inductor ring of an
+SSHI inversion or a SECE extraction) the plant and the circuit are one linear system with
+two more states, the inductor current ``i_L`` and ``V_s``. `CircuitSimulator` steps it as
+exactly as `StepSimulator` steps the resistor: first-order hold, exact transition and
+energy integrals, and the mode changes located inside the step (a diode's current back at
+zero, ``abs(v_p)`` reaching ``V_s + 2 V_D``, the ring's end, the sensor's wake) to
+``H / 2^LEVELS``, the step then restarting from that instant in the next mode.
+
+Diodes are a forward drop ``V_D`` and an on-resistance ``R_on`` each (SPICE's simplest
+diode; the bridge conducts through two); the ideal diode of the closed forms is
+``R_on -> 0``: 1 Ohm against the stack's ``1 / (omega C_F)`` of 22 kOhm at 2 Hz. In the
+series SSHI the ring runs through the two diodes, and ``gamma`` is the whole loop's.
+Switching instants come from a causal peak detector on the sampled force (one sample
+after each extremum, with ``min_swing_n``); a ring in progress runs to its end. The
+ring's series resistance gives the inversion factor,
+``R_inv = -(2 / pi) ln(gamma) sqrt(L_inv / C_F)``; ``gamma = 0`` is a lossless discharge
+to ``v_p = 0`` whose inductor energy the switch dissipates.
+
+Energy, exactly per step: ``E_ele = E_dc_load + E_diodes + E_switch + dE_storage +
+dE_inductor`` (``E_dc_load`` is the energy charged into a battery, burnt in ``R_dc``, or
+drawn by the sensor node: quiescent plus ``E_burst`` per wake).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._kernels import (
+    ACTION_BURST,
+    ACTION_DUMP,
+    ACTION_NONE,
+    ACTION_TRANSFER,
+    CC_BATTERY,
+    CC_BURST_J,
+    CC_EFFICIENCY,
+    CC_INDUCTANCE,
+    CC_KIND,
+    CC_MIN_SWING,
+    CC_STORAGE_F,
+    KIND_BRIDGE,
+    KIND_SECE,
+    KIND_SSHI_PARALLEL,
+    KIND_SSHI_SERIES,
+    run_circuit_steps,
+)
+from .errors import ParameterError, require_positive
+from .linear import FohSystem, discretise_foh, expm
+from .params import CIRCUITS, DC_LOADS, CircuitParams, TransducerParams
+from .stepping import CoupledModel, StepFrame, concatenate_frames
+
+__all__ = [
+    'CIRCUITS',
+    'CIRCUIT_FLOWS',
+    'DC_LOADS',
+    'CircuitFrame',
+    'CircuitModel',
+    'CircuitParams',
+    'CircuitSimulator',
+    'build_circuit_model',
+    'inversion_resistance_ohm',
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Flows integrated exactly over each step of a circuit model, in this order (the first
+#: three are `ENERGY_FLOWS`).
+CIRCUIT_FLOWS: tuple[str, ...] = ('mechanical_net', 'electrical', 'damping', 'dc_load', 'diodes', 'switch')
+#: Bisection depth of an event inside a sub-step ``H``: located to ``H / 2^LEVELS`` (60 ps at 1 kHz).
+LEVELS = 24
+#: How far past its threshold a diode's voltage must go to start or stop conducting [V].
+DIODE_TOLERANCE_V = 1e-9
+#: The hysteresis voltage is solved once per block, linear in between; blocks are shorter
+#: where charge moves fast: a ring in RING_BLOCKS blocks per period, a conducting bridge in
+#: H / 2^COND_LEVEL. Measured, 60 s class C road and 10 s UTM sine 1 kN 2 Hz: the stack's
+#: energy balance of SSHI parallel on the road goes from 5.2e-4 at 64 ring blocks to 3.4e-5
+#: at 256, SECE's on the UTM from 1.1e-2 at 8 to 1.1e-5, the bridge's on the road from
+#: 1.6e-3 at COND_LEVEL 0 to 1.1e-5 at 3. Without hysteresis (no v_h to solve) the rings
+#: need only RING_BLOCKS_LINEAR, to see their end.
+RING_BLOCKS = 256.0
+COND_LEVEL = 5
+RING_BLOCKS_LINEAR = 8.0
+
+_KINDS = {
+    'bridge': KIND_BRIDGE,
+    'sshi_parallel': KIND_SSHI_PARALLEL,
+    'sshi_series': KIND_SSHI_SERIES,
+    'sece': KIND_SECE,
+}
+#: Modes: 0 off (leads open or bridge blocking), 1 / 2 bridge conducting with v_p > 0 / < 0,
+#: 3 / 4 the inductor ring started with v_p > 0 / < 0.
+MODE_NAMES: tuple[str, ...] = ('off', 'conducting+', 'conducting-', 'ring+', 'ring-')
+
+
+def inversion_resistance_ohm(gamma: float, inductance_h: float, capacitance_f: float) -> float:
+    """``R_inv = -(2 / pi) ln(gamma) sqrt(L_inv / C_F)``: the ring that inverts ``v_p`` to ``-gamma v_p``."""
+    return -(2.0 / math.pi) * math.log(gamma) * math.sqrt(inductance_h / capacitance_f)
+
+
+@dataclass(frozen=True)
+class CircuitModel:
+    """A plant closed by a circuit: one `FohSystem` per mode over the same state.
+
+    States: the plant's, then ``i_L`` and ``V_s``; inputs: the plant's known inputs, a
+    constant 1 (diode drops, quiescent current) and ``v_h``. ``outputs`` is a
+    `CoupledModel` for the mode-independent outputs (its ``current`` row is not used:
+    ``current_rows[mode]`` is).
+    """
+
+    params: CircuitParams
+    outputs: CoupledModel
+    systems: tuple[FohSystem, ...]
+    flow_weights: tuple[tuple[FloatArray, ...], ...]
+    charge_rows: tuple[FloatArray, ...]
+    current_rows: FloatArray
+    rectified_rows: FloatArray
+    guards: FloatArray
+    actions: NDArray[np.int64]
+    ring_period_s: float
+    constants: FloatArray
+    force_row: FloatArray
+    voltage_row: FloatArray
+    clamp_row: FloatArray
+    initial_storage_v: float
+
+
+def build_circuit_model(plant: CoupledModel, params: CircuitParams) -> CircuitModel:
+    """Close ``plant`` (built with its leads open, ``G = 0``) with the circuit ``params``."""
+    if params.is_resistive:
+        msg = 'the resistive load is a conductance of the plant itself (build the plant with G = 1/R)'
+        raise ParameterError(msg)
+    stack: TransducerParams = plant.transducer
+    sys0 = plant.system
+    ns, nk = sys0.n_states, len(plant.known_names)
+    nsh, nuh = ns + 2, nk + 2
+    nz = nsh + 2 * nuh
+    i_l, i_vs, i_one, i_vh = ns, ns + 1, nsh + nk, nsh + nk + 1
+    i_vt = plant.state_index('internal_voltage')
+
+    def unit(i: int) -> FloatArray:
+        e = np.zeros(nz)
+        e[i] = 1.0
+        return e
+
+    old_to_new = np.array(
+        [*range(ns), *(nsh + k for k in range(nk)), i_vh, *(nsh + nuh + k for k in range(nk)), nz - 1]
+    )
+
+    def remap(row: FloatArray) -> FloatArray:
+        new = np.zeros(nz)
+        new[old_to_new] = row
+        return new
+
+    def remap_matrix(m: FloatArray) -> FloatArray:
+        new = np.zeros((nz, nz))
+        new[np.ix_(old_to_new, old_to_new)] = m
+        return new
+
+    def sym(a: FloatArray, b: FloatArray) -> FloatArray:
+        return 0.5 * (np.outer(a, b) + np.outer(b, a))
+
+    base = np.zeros((nsh, nz))  # d/dt of the states, as rows over z
+    base[:ns, :ns] = sys0.a
+    base[:ns, old_to_new[ns : ns + nk + 1]] = sys0.b
+    base[:ns, old_to_new[ns + nk + 1 :]] = sys0.b_rate
+    v = unit(i_vt) - unit(i_vh)  # v_p = v_t - v_h
+    clamp = unit(i_vs) + 2.0 * params.diode_drop_v * unit(i_one)  # V_s + 2 V_D
+    r_on = params.diode_resistance_ohm
+    c_f = stack.capacitance_f + stack.coupling_n_per_v**2 / stack.stiffness_n_per_m
+    ind = params.inversion_inductance_h
+    lossless_ring = params.circuit == 'sece' or (params.circuit != 'bridge' and params.gamma == 0.0)
+    r_inv = 0.0 if lossless_ring else inversion_resistance_ohm(params.gamma, ind, c_f)
+    if params.circuit == 'sshi_series' and not lossless_ring:
+        # the series ring runs through two conducting diodes: gamma is the whole loop's
+        r_inv -= 2.0 * r_on
+        if r_inv < 0.0:
+            msg = (
+                f'gamma = {params.gamma!r} needs a ring resistance of {r_inv + 2.0 * r_on:.3g} Ohm, less than '
+                f'the two diodes in it ({2.0 * r_on:.3g} Ohm): lower gamma or diode_resistance_ohm'
+            )
+            raise ParameterError(msg)
+    zero = np.zeros(nz)
+    kind = _KINDS[params.circuit]
+    # per mode: port current i_p, rectified current into storage, ring equation L i_L'
+    modes: list[tuple[FloatArray, FloatArray, FloatArray]] = [(zero, zero, zero)]
+    conduct_pos = (v - clamp) / (2.0 * r_on)  # through two diodes of the bridge
+    conduct_neg = (v + clamp) / (2.0 * r_on)
+    if kind in (KIND_BRIDGE, KIND_SSHI_PARALLEL):
+        modes += [(conduct_pos, conduct_pos, zero), (conduct_neg, -conduct_neg, zero)]
+    else:
+        modes += [(zero, zero, zero), (zero, zero, zero)]  # never entered
+    i_ring = unit(i_l)
+    if kind == KIND_SSHI_SERIES:  # through the bridge into storage
+        r_loop = r_inv + 2.0 * r_on
+        modes += [
+            (i_ring, i_ring, v - clamp - r_loop * i_ring),
+            (i_ring, -i_ring, v + clamp - r_loop * i_ring),
+        ]
+    else:  # across the stack (SSHI parallel, SECE; never entered by the bridge)
+        modes += [(i_ring, zero, v - r_inv * i_ring), (i_ring, zero, v - r_inv * i_ring)]
+    if params.dc_load == 'resistor':
+        drain = unit(i_vs) / params.dc_load_ohm
+    elif params.dc_load == 'sensor':
+        drain = params.sensor_quiescent_a * unit(i_one)
+    else:
+        drain = zero
+    mech = remap_matrix(plant.energy_weights[0])
+    damping = remap_matrix(plant.energy_weights[2])
+    systems, weights, charges, currents, rectified = [], [], [], [], []
+    for m, (current, rect, ring) in enumerate(modes):
+        d = base.copy()
+        d[i_vt] -= current / stack.capacitance_f  # C v_t' = T x' - i_p
+        d[i_l] = ring / ind
+        if not params.holds_voltage:
+            d[i_vs] = (rect - drain) / params.storage_f
+        systems.append(FohSystem(a=d[:, :nsh], b=d[:, nsh : nsh + nuh], b_rate=d[:, nsh + nuh :]))
+        if params.dc_load == 'battery':
+            dc = sym(unit(i_vs), rect)  # charged into the battery
+        elif params.dc_load == 'resistor':
+            dc = np.outer(unit(i_vs), unit(i_vs)) / params.dc_load_ohm
+        else:
+            dc = params.sensor_quiescent_a * sym(unit(i_vs), unit(i_one))
+        conducting = m in (1, 2) or (kind == KIND_SSHI_SERIES and m in (3, 4))
+        diodes = (
+            2.0 * params.diode_drop_v * sym(unit(i_one), rect) + 2.0 * r_on * np.outer(rect, rect)
+            if conducting
+            else 0 * dc
+        )
+        switch = r_inv * np.outer(i_ring, i_ring) if m in (3, 4) else 0 * dc
+        weights.append((mech, sym(v, current), damping, dc, diodes, switch))
+        charges.append(current)
+        currents.append(current)
+        rectified.append(rect)
+    # guards (crossed where > 0) and what crossing them does
+    n_guards = 3
+    guards = np.zeros((len(modes), n_guards, nz))
+    actions = np.full((len(modes), n_guards), ACTION_NONE, dtype=np.int64)
+
+    def guard(m: int, g: int, row: FloatArray, action: int) -> None:
+        guards[m, g] = row
+        actions[m, g] = action
+
+    if kind in (KIND_BRIDGE, KIND_SSHI_PARALLEL):
+        # abs(v_p) reaches V_s + 2 V_D: the bridge starts to conduct; its current is back
+        # at zero: it blocks. Both by a nanovolt, so that a bridge on the edge (v_p held at
+        # V_s + 2 V_D by the hysteresis element's dead band) does not chatter on rounding
+        tol = DIODE_TOLERANCE_V * unit(i_one)
+        guard(0, 0, v - clamp - tol, 1)
+        guard(0, 1, -v - clamp - tol, 2)
+        guard(1, 0, -(v - clamp) - tol, 0)
+        guard(2, 0, v + clamp - tol, 0)
+    if kind == KIND_SECE or (kind == KIND_SSHI_PARALLEL and params.gamma == 0.0):
+        end = ACTION_TRANSFER if kind == KIND_SECE else ACTION_DUMP
+        guard(3, 0, -v, end)  # discharged to v_p = 0 (a quarter period)
+        guard(4, 0, v, end)
+    else:  # the ring's current is back at zero (half a period); the switch opens
+        guard(3, 0, -i_ring, ACTION_DUMP)
+        guard(4, 0, i_ring, ACTION_DUMP)
+    if params.dc_load == 'sensor':
+        wake = unit(i_vs) - params.sensor_on_v * unit(i_one)
+        for m in range(len(modes)):
+            guard(m, 2, wake, ACTION_BURST)
+    constants = np.zeros(7)
+    constants[CC_INDUCTANCE] = ind
+    constants[CC_EFFICIENCY] = params.conversion_efficiency if kind == KIND_SECE else 0.0
+    constants[CC_STORAGE_F] = params.storage_f
+    constants[CC_BURST_J] = params.sensor_burst_j
+    constants[CC_BATTERY] = 1.0 if params.holds_voltage else 0.0
+    constants[CC_MIN_SWING] = params.min_swing_n
+    constants[CC_KIND] = kind
+    outputs = CoupledModel(
+        system=systems[0],
+        state_names=(*plant.state_names, 'inductor_current', 'storage_voltage'),
+        known_names=(*plant.known_names, 'one'),
+        output_rows={**{name: remap(row) for name, row in plant.output_rows.items()}, 'voltage': v},
+        energy_weights=weights[0][:3],
+        charge_row=charges[0],
+        initial_state_map=np.vstack([np.hstack([plant.initial_state_map, np.zeros((ns, 1))]), np.zeros((2, nk + 1))]),
+        transducer=stack,
+        conductance_s=0.0,
+    )
+    return CircuitModel(
+        params=params,
+        outputs=outputs,
+        systems=tuple(systems),
+        flow_weights=tuple(weights),
+        charge_rows=tuple(charges),
+        current_rows=np.array(currents),
+        rectified_rows=np.array(rectified),
+        guards=guards,
+        actions=actions,
+        ring_period_s=2.0 * math.pi * math.sqrt(ind * c_f),
+        constants=constants,
+        force_row=remap(plant.output_rows['force']),
+        voltage_row=v,
+        clamp_row=clamp,
+        initial_storage_v=params.battery_v if params.holds_voltage else params.initial_storage_v,
+    )
+
+
+#: Tables of the models built lately, by their matrices: a study runs the same circuit again.
+_TABLE_CACHE: dict[bytes, tuple[FloatArray, FloatArray, FloatArray]] = {}
+_TABLE_CACHE_SIZE = 64
+
+
+def _cached_level_tables(
+    system: FohSystem, weights: tuple[FloatArray, ...], charge_row: FloatArray, step_s: float, levels: int
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    key = b''.join(
+        [system.a.tobytes(), system.b.tobytes(), system.b_rate.tobytes(), charge_row.tobytes()]
+        + [w.tobytes() for w in weights]
+        + [np.array([step_s, levels], dtype=np.float64).tobytes()]
+    )
+    tables = _TABLE_CACHE.get(key)
+    if tables is None:
+        tables = _level_tables(system, weights, charge_row, step_s, levels)
+        if len(_TABLE_CACHE) >= _TABLE_CACHE_SIZE:
+            _TABLE_CACHE.pop(next(iter(_TABLE_CACHE)))
+        _TABLE_CACHE[key] = tables
+    return tables
+
+
+def _level_tables(
+    system: FohSystem, weights: tuple[FloatArray, ...], charge_row: FloatArray, step_s: float, levels: int
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Transition, terminal-charge row and energy forms over ``step_s / 2^l``, l = 0..levels.
+
+    The finest level is discretised directly; coarser ones double it exactly
+    (``Gamma(2h) = Gamma(h) + Phi(h) Gamma(h)``, ``W(2h) = W(h) + Phi(h)^T W(h) Phi(h)``),
+    with each level's own ``Phi`` from its exponential (a squared near-identity would lose
+    the digits a fine step's change lives in).
+    """
+    a_aug = system.augmented()
+    nz = a_aug.shape[0]
+    finest = discretise_foh(system, step_s / 2**levels, list(weights))
+    phi = np.empty((levels + 1, nz, nz))
+    charge = np.empty((levels + 1, nz))
+    forms = np.empty((levels + 1, len(weights), nz, nz))
+    phi[levels] = finest.transition
+    integral = finest.integral
+    charge[levels] = charge_row @ integral
+    forms[levels] = finest.quadratic_forms
+    for lv in range(levels - 1, -1, -1):
+        p = phi[lv + 1]
+        integral = integral + p @ integral
+        charge[lv] = charge_row @ integral
+        forms[lv] = forms[lv + 1] + np.einsum('ba,fbc,cd->fad', p, forms[lv + 1], p)
+        phi[lv] = expm(a_aug * (step_s / 2**lv))
+    return phi, charge, forms
+
+
+@dataclass
+class CircuitFrame(StepFrame):
+    """A `StepFrame` of a circuit model, with the circuit's own per-interval figures.
+
+    ``energy`` has the columns of `CIRCUIT_FLOWS`; ``modes`` the mode at each sample;
+    ``wakes`` the sensor wakes and ``events`` the located events in the interval that ends
+    at each sample.
+    """
+
+    modes: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    wakes: FloatArray = field(default_factory=lambda: np.zeros(0))
+    events: FloatArray = field(default_factory=lambda: np.zeros(0))
+    circuit: CircuitModel | None = field(default=None, repr=False)
+
+    def output(self, name: str) -> FloatArray:
+        if name != 'current':
+            return super().output(name)
+        assert self.circuit is not None
+        return self._per_mode(self.circuit.current_rows)
+
+    def rectified_current(self) -> FloatArray:
+        """Current from the circuit into storage at each sample [A]."""
+        assert self.circuit is not None
+        return self._per_mode(self.circuit.rectified_rows)
+
+    def _per_mode(self, rows: FloatArray) -> FloatArray:
+        ns, nk = self.states.shape[1], self.known.shape[1]
+        r = rows[self.modes]
+        value = np.einsum('ij,ij->i', self.states, r[:, :ns]) + np.einsum('ij,ij->i', self.known, r[:, ns : ns + nk])
+        return np.asarray(value + self.hysteresis_voltage * r[:, ns + nk], dtype=np.float64)
+
+    @classmethod
+    def concatenate(cls, frames: list[CircuitFrame]) -> CircuitFrame:
+        """Consecutive frames of one simulator as one frame."""
+        base = concatenate_frames(list(frames))
+        return cls(
+            **{f: getattr(base, f) for f in base.__dataclass_fields__},
+            modes=np.concatenate([f.modes for f in frames]),
+            wakes=np.concatenate([f.wakes for f in frames]),
+            events=np.concatenate([f.events for f in frames]),
+            circuit=frames[0].circuit,
+        )
+
+    @property
+    def storage_voltage(self) -> FloatArray:
+        return np.asarray(self.states[:, -1])
+
+    @property
+    def inductor_current(self) -> FloatArray:
+        return np.asarray(self.states[:, -2])
+
+
+class CircuitSimulator:
+    """Advance a `CircuitModel` at a fixed sample period, frame after frame (as `StepSimulator`).
+
+    The known inputs are the plant's (the force for the UTM, the road height for the car).
+    """
+
+    def __init__(self, model: CircuitModel, sample_period_s: float, substeps: int = 1) -> None:
+        if not isinstance(substeps, int) or substeps < 1:
+            msg = f'substeps must be a positive integer, got {substeps!r}'
+            raise ParameterError(msg)
+        require_positive('sample_period_s', sample_period_s)
+        self.model = model
+        self.sample_period_s = float(sample_period_s)
+        self.substeps = substeps
+        sub_s = self.sample_period_s / substeps
+        tables = [
+            _cached_level_tables(system, weights, charge, sub_s, LEVELS)
+            for system, weights, charge in zip(model.systems, model.flow_weights, model.charge_rows, strict=True)
+        ]
+        self._phi = np.ascontiguousarray(np.array([t[0] for t in tables]))
+        self._charge = np.ascontiguousarray(np.array([t[1] for t in tables]))
+        self._forms = np.ascontiguousarray(np.array([t[2] for t in tables]))
+        self._active = np.any(self._forms != 0.0, axis=(1, 3, 4))  # by mode and flow
+        # rings are scanned in blocks of at most an eighth of their period, so that a ring
+        # that starts and ends inside one sub-step is still seen to end
+        hysteresis = model.outputs.hysteresis.n_operators > 0
+        blocks = RING_BLOCKS if hysteresis else RING_BLOCKS_LINEAR
+        ring_level = max(0, math.ceil(math.log2(sub_s / (model.ring_period_s / blocks))))
+        cond_level = COND_LEVEL if hysteresis else 0
+        self._scan = np.array([0, cond_level, cond_level, ring_level, ring_level], dtype=np.int64)
+        outputs = model.outputs
+        hyst = outputs.hysteresis
+        self._thresholds = np.array(hyst.thresholds_v, dtype=np.float64)
+        self._slopes = np.array(hyst.slopes_f, dtype=np.float64)
+        ns = outputs.system.n_states
+        p = outputs.transducer
+        self._stored_diag = np.zeros(ns)
+        self._stored_diag[outputs.state_index('stack_compression')] = 0.5 * p.stiffness_n_per_m
+        self._stored_diag[outputs.state_index('stack_velocity')] = 0.5 * p.mass_kg
+        self._stored_diag[outputs.state_index('internal_voltage')] = 0.5 * p.capacitance_f
+        self._state = np.zeros(ns)
+        self._hyst_state = np.zeros(2)
+        self._play_state = np.zeros(hyst.n_operators)
+        self._mode = np.zeros(1, dtype=np.int64)
+        self._detector = np.zeros(5)
+        self._last_known: FloatArray | None = None
+        self._next_index = 0
+
+    @property
+    def samples_done(self) -> int:
+        return self._next_index
+
+    def advance(self, known: FloatArray) -> CircuitFrame:
+        """Consume the known-input samples ``known`` (shape ``(n, n_known)``), return ``n`` samples."""
+        known = np.atleast_2d(np.asarray(known, dtype=np.float64))
+        outputs = self.model.outputs
+        nk = len(outputs.known_names) - 1
+        if known.shape[1] != nk:
+            msg = f'expected {nk} known input column(s) {outputs.known_names[:-1]}, got {known.shape[1]}'
+            raise ParameterError(msg)
+        if not np.all(np.isfinite(known)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(known), axis=1))[0]) + self._next_index
+            msg = f'non-finite input {outputs.known_names[:-1]} at sample {bad}'
+            raise ParameterError(msg)
+        known = np.ascontiguousarray(np.hstack([known, np.ones((known.shape[0], 1))]))
+        n = known.shape[0]
+        ns = outputs.system.n_states
+        nf = len(CIRCUIT_FLOWS)
+        states = np.empty((n, ns))
+        hyst = np.empty((n, 2))
+        energy = np.zeros((n, nf))
+        dissipated = np.zeros(n)
+        stored = np.zeros(n)
+        modes = np.zeros(n, dtype=np.int64)
+        counts = np.zeros((n, 2))
+        start = self._next_index
+        first = 0
+        if self._last_known is None and n > 0:
+            self._state[:] = outputs.initial_state_map @ known[0]
+            self._state[-1] = self.model.initial_storage_v
+            states[0] = self._state
+            hyst[0] = self._hyst_state
+            stored[0] = float(self._stored_diag @ self._state**2)
+            modes[0] = self._mode[0]
+            self._last_known = known[0].copy()
+            first = 1
+        if n > first:
+            assert self._last_known is not None
+            ext = np.ascontiguousarray(np.vstack([self._last_known[None, :], known[first:]]))
+            m = self.model
+            run_circuit_steps(
+                self._phi, self._charge, self._forms, self._active, m.guards, m.actions, self._scan, m.constants,
+                m.force_row, m.voltage_row, m.clamp_row, ext, self._state, self._hyst_state,
+                self._play_state, self._thresholds, self._slopes, self._mode, self._detector,
+                self.substeps, self.sample_period_s, self._play_state.size > 0, self._stored_diag,
+                states[first:], hyst[first:], energy[first:], dissipated[first:], stored[first:],
+                modes[first:], counts[first:],
+            )  # fmt: skip
+            self._last_known = known[-1].copy()
+        self._next_index += n
+        return CircuitFrame(
+            start_index=start,
+            states=states,
+            known=known,
+            hysteresis_voltage=hyst[:, 0].copy(),
+            terminal_charge=hyst[:, 1].copy(),
+            energy=energy,
+            dissipated=dissipated,
+            stored_energy=stored,
+            model=outputs,
+            modes=modes,
+            wakes=counts[:, 0].copy(),
+            events=counts[:, 1].copy(),
+            circuit=self.model,
+        )
