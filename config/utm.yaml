@@ -37,22 +37,22 @@ harvester:
     sample_rate_hz: 1000.0
     load:
       resistance_ohm: 51430.0    # lab set: 51430.0, 97780.0, 143800.0
-    circuit:                     # MODEL.md section 8; resistive = the resistor above
-      circuit: resistive         # resistive | bridge | sshi_parallel | sshi_series | sece
-      dc_load: resistor          # battery (held at battery_v) | resistor (dc_load_ohm) | sensor
-      storage_f: 0.0001          # storage capacitor C_s [F], > 0
-      initial_storage_v: 0.0     # V_s at t = 0 [V], >= 0
-      battery_v: 0.0             # the battery's voltage [V], > 0 with dc_load battery, else 0
-      dc_load_ohm: 100000.0      # R_dc [Ohm], > 0
-      sensor_on_v: 3.0           # the sensor node wakes at V_s >= V_on [V]
-      sensor_burst_j: 0.0001     # E_burst per wake [J], below C_s V_on^2 / 2
-      sensor_quiescent_a: 2.0e-6 # I_q [A], >= 0
-      diode_drop_v: 0.2          # V_D per diode [V], >= 0
-      diode_resistance_ohm: 1.0  # R_on per diode [Ohm], > 0
-      gamma: 0.75                # SSHI inversion factor, in [0, 1)
-      inversion_inductance_h: 0.047  # L_inv [H], > 0 (SSHI and SECE)
-      conversion_efficiency: 0.8 # SECE's eta_c, in (0, 1]
-      min_swing_n: 0.0           # the switching peak detector's hysteresis [N], >= 0
+    # the harvesting circuit, MODEL.md section 8 (resistive: the resistor above)
+    circuit: resistive         # resistive | bridge | sshi_parallel | sshi_series | sece
+    dc_load: resistor          # battery (held at battery_v) | resistor (dc_load_ohm) | sensor
+    storage_f: 0.0001          # storage capacitor C_s [F], > 0
+    initial_storage_v: 0.0     # V_s at t = 0 [V], >= 0
+    battery_v: 0.0             # the battery's voltage [V], > 0 with dc_load battery, else 0
+    dc_load_ohm: 100000.0      # R_dc [Ohm], > 0
+    sensor_on_v: 3.0           # the sensor node wakes at V_s >= V_on [V]
+    sensor_burst_j: 0.0001     # E_burst per wake [J], below C_s V_on^2 / 2
+    sensor_quiescent_a: 2.0e-6 # I_q [A], >= 0
+    diode_drop_v: 0.2          # V_D per diode [V], >= 0
+    diode_resistance_ohm: 1.0  # R_on per diode [Ohm], > 0
+    gamma: 0.75                # SSHI inversion factor, in [0, 1)
+    inversion_inductance_h: 0.047  # L_inv [H], > 0 (SSHI and SECE)
+    conversion_efficiency: 0.8 # SECE's eta_c, in (0, 1]
+    min_swing_n: 0.0           # the switching peak detector's hysteresis [N], >= 0
 
 daq:
   ros__parameters:

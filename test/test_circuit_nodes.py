@@ -85,9 +85,9 @@ def test_the_harvester_announces_its_circuit_law(ros_env: dict[str, str]) -> Non
         'piezo_bench.nodes.harvester',
         '--ros-args',
         '-p',
-        'circuit.circuit:=sshi_parallel',
+        'circuit:=sshi_parallel',
         '-p',
-        'circuit.gamma:=0.8',
+        'gamma:=0.8',
     ]
     law = json.loads(read_latched(ros_env, command, '/load/law', String)[0].data)
     assert law['circuit'] == 'sshi_parallel'
@@ -98,11 +98,11 @@ def test_the_harvester_announces_its_circuit_law(ros_env: dict[str, str]) -> Non
 @pytest.mark.parametrize(
     ('parameter', 'words'),
     [
-        ('circuit.circuit:=flux', "unknown circuit 'flux'"),
-        ('circuit.gamma:=1.5', 'gamma (inversion factor) must be in [0, 1), got 1.5'),
-        ('circuit.diode_drop_v:=-0.2', 'diode_drop_v must be >= 0'),
-        ('circuit.storage_f:=0.0', 'storage_f must be > 0'),
-        ('circuit.battery_v:=3.0', 'not a battery'),
+        ('circuit:=flux', "unknown circuit 'flux'"),
+        ('gamma:=1.5', 'gamma (inversion factor) must be in [0, 1), got 1.5'),
+        ('diode_drop_v:=-0.2', 'diode_drop_v must be >= 0'),
+        ('storage_f:=0.0', 'storage_f must be > 0'),
+        ('battery_v:=3.0', 'not a battery'),
     ],
 )
 def test_a_bad_circuit_parameter_stops_the_harvester_with_one_line(

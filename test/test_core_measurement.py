@@ -98,7 +98,7 @@ def test_simpson_matches_scipy_for_odd_and_even_sample_counts(n: int) -> None:
 @pytest.mark.parametrize('order', [1, 2, 3, 5, 8])
 def test_the_own_butterworth_and_its_loop_are_scipys_to_the_bit(order: int) -> None:
     """The DAQ filter without scipy.signal: the design to rounding, the filtering to the bit
-    (the node's frames use the loop, the in-process engine's long arrays scipy's lfilter)."""
+    (the node's frames use the loop, the in-process engine's long arrays the compiled loop)."""
     import scipy.signal
 
     from piezo_bench.core.iir import butterworth_lowpass, filter_df2t, step_steady_state

@@ -362,6 +362,13 @@ def test_after_compile_kernels_no_run_compiles_anything(ros_env: dict[str, str],
     compiled = _cache_files(cache)
     assert any(name.endswith('.nbi') for name in compiled)
     cli = [sys.executable, '-m', 'piezo_bench.bench.cli', 'run']
-    for run in (['road', '--duration-s', '2'], ['utm', '--duration-s', '1'], ['road', '--engine', 'inprocess']):
+    runs = (
+        ['road', '--duration-s', '2'],
+        ['utm', '--duration-s', '1'],
+        ['road', '--engine', 'inprocess'],
+        ['utm', '--duration-s', '1', '--circuit', 'bridge'],  # the circuits' kernel, in the transducer node
+        ['road', '--engine', 'inprocess', '--duration-s', '2', '--circuit', 'sshi_parallel', '--sensor-node'],
+    )
+    for run in runs:
         _run([*cli, *run], cwd=source, env=env, timeout=300)
     assert _cache_files(cache) == compiled  # no kernel compiled, no index rewritten

@@ -118,7 +118,7 @@ class BenchRunner:
         self.frame_size = frame_size  # with sample_rate_hz and total_frames: what an outside node's frames must be
         self.sample_rate_hz = sample_rate_hz
         # an interface circuit on the leads publishes its topics (the recorder credits them)
-        self.with_circuit = overrides.get('harvester', {}).get('circuit.circuit', 'resistive') != 'resistive'
+        self.with_circuit = overrides.get('harvester', {}).get('circuit', 'resistive') != 'resistive'
         self.nodes: list[NodeProcess] = []
         self.started_at: float | None = None  # when the source got the go signal
         self._observers_lost: list[str] = []  # observer nodes that ended before the run did

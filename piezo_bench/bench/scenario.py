@@ -201,7 +201,7 @@ class RunConfig:
         circuit = self.circuit_params()
         harvester: dict[str, Any] = {'load.resistance_ohm': self.load_kohm * 1e3}
         if not circuit.is_resistive:
-            harvester.update({f'circuit.{k}': v for k, v in asdict(circuit).items() if k != 'resistance_ohm'})
+            harvester.update({k: v for k, v in asdict(circuit).items() if k != 'resistance_ohm'})
         overrides: dict[str, dict[str, Any]] = {
             'harvester': harvester,
             'transducer': {'substeps': self.substeps, **stack},

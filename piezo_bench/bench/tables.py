@@ -109,7 +109,9 @@ def format_report(report: Mapping[str, Any], header: bool = True) -> str:
         table = format_road_table(report, label)
     elif any('E_ele_J' in (report.get(kind) or {}) for kind in ('ideal', 'measured')):  # periodic: per cycle
         force_kn = float(config.get('force_kn', math.nan))
-        table = format_utm_table(report, force_kn, float(config.get('load_kohm', math.nan)))
+        circuit = (report.get('circuit') or {}).get('name', 'resistive')
+        load_kohm = float(config.get('load_kohm', math.nan)) if circuit == 'resistive' else math.nan  # '-': a circuit
+        table = format_utm_table(report, force_kn, load_kohm)
     else:  # a step or a force profile has no cycle: the run's mean powers
         title = 'UTM run without a period (step or profile): mean powers over the run'
         table = _mean_power_table(report, title, 'F (kN)', _fmt(config.get('force_kn'), 1.0, 2))

@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    'filter_df2t',
     'play',
     'play_response',
     'play_sum',
@@ -718,3 +719,21 @@ def run_circuit_steps(
     hyst_state[0] = vh
     hyst_state[1] = qp
     mode_state[0] = mode
+
+
+@njit(cache=True)
+def filter_df2t(b: np.ndarray, a: np.ndarray, x: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A direct-form II transposed filter (``a[0] == 1``): scipy.signal.lfilter's operations,
+    in its order, so the same bits; ``state`` is not changed, the new one is returned."""
+    z = state.copy()
+    last = z.size - 1
+    y = np.empty(x.size)
+    b0 = b[0]
+    for k in range(x.size):
+        xn = x[k]
+        yn = z[0] + b0 * xn
+        for n in range(last):
+            z[n] = z[n + 1] + xn * b[n + 1] - yn * a[n + 1]
+        z[last] = xn * b[last + 1] - yn * a[last + 1]
+        y[k] = yn
+    return y, z

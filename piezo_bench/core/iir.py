@@ -1,11 +1,12 @@
 """Recursive filters without scipy.signal: the DAQ's Butterworth low-pass, the road's AR(1).
 
 The same arithmetic as ``scipy.signal.butter``, ``lfilter_zi`` and ``lfilter``, written out
-so that the DAQ node need not import scipy.signal (~0.9 s of CPU at start-up, on a machine
-where every node starts at once). Frames of a node (100 samples) run through a plain loop;
-long arrays (the in-process engine's whole run) go to scipy's compiled ``lfilter``, which
-performs the same operations in the same order: both give the same bits, and a test holds
-them to it, so a run filtered frame by frame equals the one-shot run exactly.
+so that neither the DAQ node nor the in-process engine imports scipy.signal (~0.9 s of CPU
+at start-up). Frames of a node (100 samples) run through a plain loop; long arrays (the
+in-process engine's whole run) through the same loop compiled (numba, which the engine has
+loaded anyway). Both perform scipy's ``lfilter``'s operations in its order: all three give
+the same bits, and a test holds them to it, so a run filtered frame by frame equals the
+one-shot run exactly.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ __all__ = ['butterworth_lowpass', 'filter_df2t', 'frequency_response', 'step_ste
 
 FloatArray = NDArray[np.float64]
 
-#: Above this many samples the compiled loop of scipy.signal.lfilter is worth its import.
+#: From this many samples on the compiled loop is worth numba's import (a node never needs it).
 COMPILED_FROM_SAMPLES = 2000
 
 
@@ -60,9 +61,14 @@ def filter_df2t(b: FloatArray, a: FloatArray, x: FloatArray, state: FloatArray) 
     """Filter ``x`` from ``state``; return the output and the new state (``a[0]`` must be 1)."""
     x = np.asarray(x, dtype=np.float64)
     if x.size >= COMPILED_FROM_SAMPLES:
-        import scipy.signal
+        from ._kernels import filter_df2t as compiled
 
-        y, new_state = scipy.signal.lfilter(b, a, x, zi=state)
+        y, new_state = compiled(
+            np.ascontiguousarray(b, dtype=np.float64),
+            np.ascontiguousarray(a, dtype=np.float64),
+            np.ascontiguousarray(x),
+            np.ascontiguousarray(state, dtype=np.float64),
+        )
         return np.asarray(y, dtype=np.float64), np.asarray(new_state, dtype=np.float64)
     if b.size == 4 and a.size == 4:
         return _third_order(b, a, x, state)

@@ -238,13 +238,17 @@ def compile_kernels() -> None:
     runs of both engines, the UTM's step and sine and a road, call each kernel with the
     types every later run does (a test checks that a node bench run adds no cache file).
     """
+    from ._kernels import filter_df2t
     from .engine import simulate_road, simulate_road_split, simulate_utm
+    from .params import CircuitParams
     from .utm import SineExcitation, StepExcitation
 
     simulate_road(duration_s=0.5)
     simulate_road_split(duration_s=0.5)
     simulate_utm(SineExcitation(1000.0, 2.0), 0.5)
     simulate_utm(StepExcitation(), 0.5)
+    simulate_utm(SineExcitation(1000.0, 2.0), 0.5, circuit=CircuitParams(circuit='sece', dc_load='sensor'))
+    filter_df2t(np.ones(4), np.ones(4), np.zeros(4), np.zeros(3))  # the long runs' filter
     warm_up_kernels()
 
 

@@ -3,7 +3,8 @@
 It announces its law once on the latched ``/load/law`` (JSON: ``circuit`` and its
 parameters), which the transducer closes its electrical port with inside every step. The
 resistor then takes the voltage frames and returns its current ``v_p / R``, power and
-energy. An interface circuit (``circuit.circuit:=bridge|sshi_parallel|sshi_series|sece``)
+energy. An interface circuit (``circuit:=bridge|sshi_parallel|sshi_series|sece`` and its
+parameters, ``gamma:=0.8`` ...)
 also takes the state the transducer's step closed it with (``/stack/circuit``), holds that
 current to its own port law sample by sample, and publishes its storage (``/harvester/
 storage``: storage voltage and energy, the energy so far into the DC load, the diodes and
@@ -37,8 +38,10 @@ class HarvesterNode(BenchNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('harvester', **kwargs)
         self.params: LoadParams = declare_dataclass(self, LoadParams, 'load.')
+        # circuit:=bridge and the circuit's parameters at the top (gamma:=0.8, ...); the
+        # resistor keeps its load.resistance_ohm
         self.circuit: CircuitParams = declare_dataclass(
-            self, CircuitParams, 'circuit.', given={'resistance_ohm': self.params.resistance_ohm}
+            self, CircuitParams, '', given={'resistance_ohm': self.params.resistance_ohm}
         )
         h = 1.0 / self.sample_rate_hz
         self.load = ResistiveLoad(self.params, h)

@@ -55,7 +55,8 @@ class RecorderNode(BenchNode):
             self._declare('split_frames', 100, 'frames per split file (bounds a crash loss)', (1, 10**6))
         )
         topics = [str(t) for t in self._declare('topics', list(DEFAULT_RECORDED), 'topics to record')]
-        credit = [str(t) for t in self._declare('credit_topics', list(FRAME_TOPICS), 'frame topics a frame needs')]
+        everywhere = [t for t in FRAME_TOPICS if not TOPICS[t].circuit_only]  # a circuit's: the runner adds them
+        credit = [str(t) for t in self._declare('credit_topics', everywhere, 'frame topics a frame needs')]
         if not bag_path:
             raise NodeStartupError('parameter bag_path is required')
         unknown = [t for t in topics if t not in TOPICS]
