@@ -137,9 +137,13 @@ def test_a_recorder_hung_in_its_dds_teardown_is_ended_and_its_bag_stands(
         programs={'recorder': hanging},
     ).run()
     assert outcome.exit_codes['recorder'] == -signal.SIGALRM
-    assert {c for n, c in outcome.exit_codes.items() if n != 'recorder'} == {0}
-    assert len(outcome.warnings) == 1
-    assert outcome.warnings[0].startswith('node recorder hung in its DDS teardown after finishing')
+    # the others end cleanly; a peer may meet the real, rare hang too (the recorder's leaving
+    # DDS at the same time is what provokes it: seen once here), which its watchdog ends
+    others = {n: c for n, c in outcome.exit_codes.items() if n != 'recorder'}
+    assert set(others.values()) <= {0, -signal.SIGALRM}, others
+    hung = sorted(n for n, c in outcome.exit_codes.items() if c == -signal.SIGALRM)
+    assert len(outcome.warnings) == len(hung)
+    assert any(w.startswith('node recorder hung in its DDS teardown after finishing') for w in outcome.warnings)
     assert 'most recent call first' in (tmp_path / 'logs' / 'recorder.log').read_text()  # the stacks
     with Reader(bag) as reader:  # the bag was closed before the watchdog was armed
         forces = [c for c in reader.connections if c.topic == '/stack/force']

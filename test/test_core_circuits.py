@@ -210,6 +210,7 @@ def test_frames_of_any_length_give_the_same_samples() -> None:
         ({'circuit': 'flux_capacitor'}, "unknown circuit 'flux_capacitor'"),
         ({'circuit': 'sece', 'conversion_efficiency': 1.5}, 'conversion_efficiency'),
         ({'circuit': 'bridge', 'dc_load': 'sensor', 'sensor_burst_j': 1.0}, 'could never wake'),
+        ({'circuit': 'sshi_series', 'gamma': 0.0}, 'has no series SSHI ring'),
     ],
 )
 def test_bad_circuit_parameters_are_named(kwargs: dict[str, object], words: str) -> None:
@@ -246,3 +247,14 @@ def test_the_circuits_study_finds_the_analytic_optimum() -> None:
     assert resistor.load == pytest.approx(1 / (2 * np.pi * 2.0 * C_F), rel=0.02)
     assert resistor.power_w == pytest.approx(closed_form_optimum_w('resistive', 1.0, 2.0, LINEAR), rel=0.02)
     assert resistor.power_w > resistor.paper_power_w  # 21.9 kOhm beats 51.43 kOhm
+
+
+def test_a_ring_too_short_for_the_step_and_a_doubled_load_are_named() -> None:
+    with pytest.raises(ParameterError, match='too short to resolve'):
+        simulate_utm(
+            SineExcitation(1000.0, 2.0), 1.0, circuit=CircuitParams(circuit='sece', inversion_inductance_h=1e-15)
+        )
+    from piezo_bench.core import LoadParams
+
+    with pytest.raises(ParameterError, match='give one'):
+        simulate_utm(SineExcitation(1000.0, 2.0), 1.0, load=LoadParams(97.78e3), circuit=CircuitParams())

@@ -175,7 +175,7 @@ def build_circuit_model(plant: CoupledModel, params: CircuitParams) -> CircuitMo
     r_on = params.diode_resistance_ohm
     c_f = stack.capacitance_f + stack.coupling_n_per_v**2 / stack.stiffness_n_per_m
     ind = params.inversion_inductance_h
-    lossless_ring = params.circuit == 'sece' or (params.circuit != 'bridge' and params.gamma == 0.0)
+    lossless_ring = params.circuit == 'sece' or (params.circuit == 'sshi_parallel' and params.gamma == 0.0)
     r_inv = 0.0 if lossless_ring else inversion_resistance_ohm(params.gamma, ind, c_f)
     if params.circuit == 'sshi_series' and not lossless_ring:
         # the series ring runs through two conducting diodes: gamma is the whole loop's
@@ -436,6 +436,12 @@ class CircuitSimulator:
         hysteresis = model.outputs.hysteresis.n_operators > 0
         blocks = RING_BLOCKS if hysteresis else RING_BLOCKS_LINEAR
         ring_level = max(0, math.ceil(math.log2(sub_s / (model.ring_period_s / blocks))))
+        if ring_level > LEVELS - 4:
+            msg = (
+                f'inversion_inductance_h = {model.params.inversion_inductance_h!r} H rings in '
+                f'{model.ring_period_s:.3g} s, too short to resolve in a step of {sub_s:g} s'
+            )
+            raise ParameterError(msg)
         cond_level = COND_LEVEL if hysteresis else 0
         self._scan = np.array([0, cond_level, cond_level, ring_level, ring_level], dtype=np.int64)
         outputs = model.outputs

@@ -196,6 +196,9 @@ def _concatenate(frames: list[StepFrame]) -> StepFrame:
 
 def _load_of(load: LoadParams | None, circuit: CircuitParams | None) -> LoadParams:
     if circuit is not None and circuit.is_resistive:
+        if load is not None and load.resistance_ohm != circuit.resistance_ohm:
+            msg = f'load {load.resistance_ohm} Ohm and circuit resistive {circuit.resistance_ohm} Ohm: give one'
+            raise ParameterError(msg)
         return LoadParams(circuit.resistance_ohm)
     return load or LoadParams()
 

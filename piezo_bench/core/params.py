@@ -206,6 +206,9 @@ class CircuitParams:
         if not 0.0 <= self.gamma < 1.0:
             msg = f'gamma (inversion factor) must be in [0, 1), got {self.gamma!r}'
             raise ParameterError(msg)
+        if self.circuit == 'sshi_series' and self.gamma == 0.0:
+            msg = 'gamma = 0 (a discharge without inversion) has no series SSHI ring: give gamma in (0, 1)'
+            raise ParameterError(msg)
         require_finite('conversion_efficiency', self.conversion_efficiency)
         if not 0.0 < self.conversion_efficiency <= 1.0:
             msg = f'conversion_efficiency must be in (0, 1], got {self.conversion_efficiency!r}'

@@ -92,8 +92,10 @@ class HarvesterNode(BenchNode):
         inductor = state.channel('inductor_current_A')
         current = port_current(self.circuit, state.channel('mode'), voltage, storage_v, inductor)
         theirs = state.channel('current_A')
+        if theirs.shape != voltage.shape:
+            self.fail(f'circuit frame {sequence} has {theirs.size} samples, its voltage frame {voltage.size}')
         scale = max(float(np.max(np.abs(current))), 1e-15)
-        if theirs.shape != current.shape or float(np.max(np.abs(theirs - current))) > CURRENT_TOLERANCE * scale:
+        if float(np.max(np.abs(theirs - current))) > CURRENT_TOLERANCE * scale:
             worst = int(np.argmax(np.abs(theirs - current)))
             self.fail(
                 f'the transducer closed frame {sequence} with a current the {self.circuit.circuit} law does not give '
