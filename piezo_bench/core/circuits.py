@@ -54,7 +54,7 @@ from ._kernels import (
 from .errors import ParameterError, require_positive
 from .linear import FohSystem, discretise_foh, expm
 from .params import CIRCUITS, DC_LOADS, CircuitParams, TransducerParams
-from .stepping import CoupledModel, StepFrame, concatenate_frames
+from .stepping import CoupledModel, StepFrame, checked_known, concatenate_frames
 
 __all__ = [
     'CIRCUITS',
@@ -468,16 +468,8 @@ class CircuitSimulator:
 
     def advance(self, known: FloatArray) -> CircuitFrame:
         """Consume the known-input samples ``known`` (shape ``(n, n_known)``), return ``n`` samples."""
-        known = np.atleast_2d(np.asarray(known, dtype=np.float64))
         outputs = self.model.outputs
-        nk = len(outputs.known_names) - 1
-        if known.shape[1] != nk:
-            msg = f'expected {nk} known input column(s) {outputs.known_names[:-1]}, got {known.shape[1]}'
-            raise ParameterError(msg)
-        if not np.all(np.isfinite(known)):
-            bad = int(np.flatnonzero(~np.all(np.isfinite(known), axis=1))[0]) + self._next_index
-            msg = f'non-finite input {outputs.known_names[:-1]} at sample {bad}'
-            raise ParameterError(msg)
+        known = checked_known(known, outputs.known_names[:-1], self._next_index)  # the constant 1 is ours
         known = np.ascontiguousarray(np.hstack([known, np.ones((known.shape[0], 1))]))
         n = known.shape[0]
         ns = outputs.system.n_states

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from .params import CircuitParams, LoadParams
 
-__all__ = ['HarvestFrame', 'ResistiveLoad', 'law_of', 'port_current']
+__all__ = ['EnergyIntegrator', 'HarvestFrame', 'ResistiveLoad', 'law_of', 'port_current']
 
 FloatArray = NDArray[np.float64]
 
@@ -29,14 +29,33 @@ class HarvestFrame:
     energy: FloatArray
 
 
+class EnergyIntegrator:
+    """Cumulative energy [J] of a power sampled frame after frame, by the trapezoidal rule."""
+
+    def __init__(self, sample_period_s: float) -> None:
+        self.sample_period_s = sample_period_s
+        self.energy_j = 0.0
+        self._last_power: float | None = None
+
+    def add(self, power: FloatArray) -> FloatArray:
+        """The energy at each sample of the next frame of ``power`` [W]."""
+        if not power.size:
+            return np.zeros(0)
+        previous = power[0] if self._last_power is None else self._last_power
+        steps = 0.5 * (np.concatenate([[previous], power[:-1]]) + power) * self.sample_period_s
+        energy = self.energy_j + np.cumsum(steps)
+        self.energy_j = float(energy[-1])
+        self._last_power = float(power[-1])
+        return np.asarray(energy, dtype=np.float64)
+
+
 class ResistiveLoad:
     """A resistor on the leads; integrates the harvested energy with the trapezoidal rule."""
 
     def __init__(self, params: LoadParams, sample_period_s: float) -> None:
         self.params = params
         self.sample_period_s = sample_period_s
-        self._energy_j = 0.0
-        self._last_power: float | None = None
+        self.integrator = EnergyIntegrator(sample_period_s)
 
     @property
     def conductance_s(self) -> float:
@@ -45,22 +64,14 @@ class ResistiveLoad:
 
     @property
     def energy_j(self) -> float:
-        return self._energy_j
+        return self.integrator.energy_j
 
     def consume(self, voltage: FloatArray) -> HarvestFrame:
         """Current drawn and power dissipated for each terminal-voltage sample."""
         v = np.asarray(voltage, dtype=np.float64)
         current = self.conductance_s * v
         power = current * v
-        if power.size:
-            previous = power[0] if self._last_power is None else self._last_power
-            steps = 0.5 * (np.concatenate([[previous], power[:-1]]) + power) * self.sample_period_s
-            energy = self._energy_j + np.cumsum(steps)
-            self._energy_j = float(energy[-1])
-            self._last_power = float(power[-1])
-        else:
-            energy = np.zeros(0)
-        return HarvestFrame(current=current, power=power, energy=energy)
+        return HarvestFrame(current=current, power=power, energy=self.integrator.add(power))
 
 
 def port_current(

@@ -23,6 +23,7 @@ __all__ = [
     'CoupledModel',
     'StepFrame',
     'StepSimulator',
+    'checked_known',
     'compile_kernels',
     'concatenate_frames',
     'warm_up_kernels',
@@ -154,15 +155,7 @@ class StepSimulator:
 
     def advance(self, known: FloatArray) -> StepFrame:
         """Consume the known-input samples ``known`` (shape ``(n, n_known)``), return ``n`` samples."""
-        known = np.ascontiguousarray(np.atleast_2d(np.asarray(known, dtype=np.float64)))
-        nk = len(self.model.known_names)
-        if known.shape[1] != nk:
-            msg = f'expected {nk} known input column(s) {self.model.known_names}, got {known.shape[1]}'
-            raise ParameterError(msg)
-        if not np.all(np.isfinite(known)):
-            bad = int(np.flatnonzero(~np.all(np.isfinite(known), axis=1))[0]) + self._next_index
-            msg = f'non-finite input {self.model.known_names} at sample {bad}'
-            raise ParameterError(msg)
+        known = checked_known(known, self.model.known_names, self._next_index)
         n = known.shape[0]
         ns = self.model.system.n_states
         nf = len(ENERGY_FLOWS)
@@ -216,6 +209,20 @@ class StepSimulator:
             stored_energy=stored,
             model=self.model,
         )
+
+
+def checked_known(known: FloatArray, names: tuple[str, ...], first_index: int) -> FloatArray:
+    """``known`` as a C-contiguous ``(n, len(names))`` float array, finite; else `ParameterError`
+    naming the columns or the first bad sample (counted from ``first_index``)."""
+    known = np.ascontiguousarray(np.atleast_2d(np.asarray(known, dtype=np.float64)))
+    if known.shape[1] != len(names):
+        msg = f'expected {len(names)} known input column(s) {names}, got {known.shape[1]}'
+        raise ParameterError(msg)
+    if not np.all(np.isfinite(known)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(known), axis=1))[0]) + first_index
+        msg = f'non-finite input {names} at sample {bad}'
+        raise ParameterError(msg)
+    return known
 
 
 def warm_up_kernels() -> None:

@@ -55,8 +55,6 @@ class HarvesterNode(BenchNode):
             return
         self.storage_pub = self.frame_publisher('/harvester/storage')
         self._totals = np.zeros(4)  # energy so far into the DC load, the diodes, the switch; wakes
-        self._energy_j = 0.0
-        self._last_power: float | None = None
         self.joiner = FrameJoiner(('/stack/voltage', '/stack/circuit'), self._on_port)
         for topic in self.joiner.topics:
             self.subscribe_frames(topic, lambda frame, topic=topic: self._join(topic, frame), polled=True)
@@ -102,10 +100,7 @@ class HarvesterNode(BenchNode):
                 f'(sample {worst}: {theirs[worst]:.6g} A, the law {current[worst]:.6g} A)'
             )
         power = voltage * current
-        previous = power[0] if self._last_power is None else self._last_power
-        steps = 0.5 * (np.concatenate([[previous], power[:-1]]) + power) * voltage_frame.period_s
-        energy = self._energy_j + np.cumsum(steps)
-        self._energy_j, self._last_power = float(energy[-1]), float(power[-1])
+        energy = self.load.integrator.add(power)  # the resistor's rule, on the circuit's power
         t0, h = voltage_frame.t0_s, voltage_frame.period_s
         self.publish_frame(
             self.current_pub, Frame.of(sequence, t0, h, current_A=current, power_W=power, energy_J=energy)
