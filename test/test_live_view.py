@@ -72,7 +72,10 @@ async def _watch(port: int, keep: int | None = None) -> dict[str, Any]:
 def test_a_client_sees_the_run_live_with_the_bags_values(ros_env: dict[str, str], tmp_path: Path) -> None:
     port = _free_port()
     bag = tmp_path / 'bag'
-    run = _cli('run', 'road', '--duration-s', '5', '--live', '--live-port', str(port), '--bag', str(bag), env=ros_env)
+    # paced to the wall clock: the client subscribes while the run goes, however late it
+    # connects on a loaded machine (unpaced, 5 s of road can pass before it has subscribed)
+    args = ('--duration-s', '5', '--real-time', '--live', '--live-port', str(port), '--bag', str(bag))
+    run = _cli('run', 'road', *args, env=ros_env)
     seen = asyncio.run(_watch(port))
     out, err = run.communicate(timeout=120)
     assert run.returncode == 0, err
