@@ -22,9 +22,10 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- numba, rosbags and foxglove-sdk have no rosdep key for Ubuntu 24.04 (rosdistro's
-       python.yaml lists python3-numba for bionic and focal only, and no rosbags or
-       foxglove-sdk key): the README's full-install section installs them with pip. -->
+  <exec_depend>python3-numba</exec_depend>
+  <!-- rosbags, foxglove-sdk, dask, distributed and pyarrow have no rosdep key for Ubuntu
+       24.04 (rosdistro's rosdep/python.yaml): the README's full-install section installs
+       them with pip. -->
   <!-- the launch files -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
