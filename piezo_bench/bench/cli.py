@@ -23,6 +23,7 @@ from .runner import SOURCES as SOURCE_OF
 from .runner import BenchError, BenchRunner, RunOutcome
 from .scenario import RunConfig, report_dict, run_inprocess
 from .stack_params import read_stack_params, stack_from_dict
+from .sweep import SweepError
 from .tables import format_report
 
 __all__ = ['build_parser', 'main', 'node_run_report']
@@ -111,6 +112,19 @@ def build_parser() -> argparse.ArgumentParser:
     circuits = sub.add_parser('circuits', help='every harvesting circuit at its optimum, on the UTM grid and roads A-E')
     circuits.add_argument('--quick', action='store_true', help='a few UTM cells and 10 s roads')
     circuits.add_argument('--out', type=Path, default=Path('runs/circuits'), help='folder for the plots')
+    sweep = sub.add_parser(
+        'sweep', help='run a study (grid and Monte Carlo axes) on a Dask cluster into a Parquet dataset'
+    )
+    sweep.add_argument('study', type=Path, nargs='?', help='the study file (YAML; see config/study_example.yaml)')
+    sweep.add_argument('--out', type=Path, default=None, help='the folder of the Parquet dataset')
+    sweep.add_argument('--scheduler', default=None, help='tcp://HOST:PORT of a running Dask cluster (default: local)')
+    sweep.add_argument('--workers', type=int, default=None, help='local cluster: worker processes (default: cores)')
+    sweep.add_argument('--resume', action='store_true', help='go on with the study in --out: skip stored cells')
+    sweep.add_argument('--batch-size', type=int, default=None, help='cells per Dask task (default: from the count)')
+    sweep.add_argument('--summary', type=Path, default=None, metavar='DIR', help="print a stored study's summary")
+    sweep.add_argument('--figure', action='append', default=None, help='--summary: a report figure to summarise')
+    sweep.add_argument('--heatmap', type=_names, default=None, help='--summary: X,Y, the grid axes of the heat map')
+    sweep.add_argument('--no-plots', action='store_true', help='--summary: the tables only')
     replay = sub.add_parser('replay', help='drive a fresh bench from a bag (its road, or its force)')
     replay.add_argument('bag', type=Path, help='the bag folder to replay')
     replay.add_argument('--topics', nargs='+', default=None, help='the source topic: /road/height or /stack/force')
@@ -225,6 +239,71 @@ def _command_paper(args: argparse.Namespace) -> int:
     print(run_paper(args.quick, args.out))
     print(f'paper sweep done in {time.perf_counter() - started:.1f} s')
     return 0
+
+
+def _command_sweep(args: argparse.Namespace) -> int:
+    if args.summary is not None:
+        if args.study is not None or args.out is not None:
+            msg = 'sweep --summary DIR reads a stored study: give no STUDY and no --out with it'
+            raise ParameterError(msg)
+        from .sweep_summary import summarize
+
+        text, files = summarize(args.summary, args.figure, args.heatmap, plots=not args.no_plots)
+        print(text)
+        for path in files:
+            print(f'plot written to {path}')
+        return 0
+    if args.study is None or args.out is None:
+        msg = 'sweep needs a STUDY file and --out DIR (or --summary DIR)'
+        raise ParameterError(msg)
+    if args.scheduler is not None and args.workers is not None:
+        msg = "--workers sizes the local cluster; with --scheduler, the cluster's own workers run the cells"
+        raise ParameterError(msg)
+    from .study import load_study
+    from .sweep import run_sweep
+
+    study = load_study(args.study)
+    outcome = run_sweep(
+        study,
+        args.out,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        resume=args.resume,
+        batch_size=args.batch_size,
+        progress=_sweep_progress,
+    )
+    where = args.scheduler or 'a local cluster'
+    print(
+        f'study {study.name}: {outcome.cells} cells; {outcome.stored_before} stored before, '
+        f'{outcome.computed} computed now on {where} ({outcome.workers} workers, {outcome.batch_size} cells per task) '
+        f'in {outcome.wall_s:.1f} s'
+    )
+    for line in outcome.failed:
+        print(f'piezo-bench: failed: {line}', file=sys.stderr)
+    print(f'rows in {args.out} (piezo-bench sweep --summary {args.out})')
+    if outcome.failed:
+        print(
+            f'piezo-bench: error: {len(outcome.failed)} cells failed (not stored; --resume runs them again)',
+            file=sys.stderr,
+        )
+        return 2
+    return 0
+
+
+def _sweep_progress(done: int, total: int, elapsed_s: float) -> None:
+    """Cells done, cells per second and time left: a bar on a terminal, a line per tenth otherwise."""
+    rate = done / elapsed_s if elapsed_s > 0 else 0.0
+    left = (total - done) / rate if rate > 0 else math.inf
+    text = f'{done}/{total} cells, {rate:.1f} cells/s, {left:.0f} s left' if math.isfinite(left) else f'{done}/{total}'
+    if sys.stderr.isatty():
+        width = 30
+        filled = round(width * done / total)
+        sys.stderr.write(f'\r[{"#" * filled}{"." * (width - filled)}] {text}   ')
+        if done >= total:
+            sys.stderr.write('\n')
+    elif done == total or (10 * done) // total != (10 * (done - 1)) // total:
+        sys.stderr.write(f'piezo-bench: sweep {text}\n')
+    sys.stderr.flush()
 
 
 def _command_import(args: argparse.Namespace) -> int:
@@ -473,7 +552,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         return _command(args, parser)
-    except (ParameterError, InputFileError, BenchError, BagError, PackageDataError) as exc:
+    except (ParameterError, InputFileError, BenchError, BagError, PackageDataError, SweepError) as exc:
         print(f'piezo-bench: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -505,6 +584,7 @@ _COMMANDS = {
     'report': _command_report,
     'import': _command_import,
     'paper': _command_paper,
+    'sweep': _command_sweep,
     'replay': _command_replay,
     'identify': _command_identify,
 }

@@ -2,7 +2,8 @@
 
 Steps (Tables 1, 2: 0.5-1.0 kN x the three loads), sines (Tables 3, 4: 1-5 Hz x
 0.5-1.0 kN at 51.43 kOhm; the maps also 1.25 and 1.5 kN), roads (Table 8: classes A-E at
-50 km/h, several seeds), run with the in-process engine on every core, each printed beside
+50 km/h, several seeds): the study ``config/paper.yaml`` (``paper_quick.yaml``), run as
+``piezo-bench sweep`` runs a study, on a local Dask cluster, each printed beside
 the published value with the relative difference. The UTM tables were measured in the lab,
 so they are compared with the bench's *measured* figures; Table 8 was simulated, and both
 of the bench's figures are shown. Efficiency maps as in Fig. 10-12 go to a PNG.
@@ -11,13 +12,15 @@ of the bench's figures are shown. Efficiency maps as in Fig. 10-12 go to a PNG.
 from __future__ import annotations
 
 import math
+import tempfile
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ['PAPER', 'run_paper', 'sweep']
+from ..share import share_file
+from .sweep import SweepError
+
+__all__ = ['PAPER', 'run_paper', 'study_file', 'sweep']
 
 # The paper's published values (reference data, for comparison only).
 PAPER: dict[str, dict[tuple[float, ...], tuple[float, ...]]] = {
@@ -65,40 +68,6 @@ MAP_FORCES_KN = (0.5, 0.75, 1.0, 1.25, 1.5)
 FREQUENCIES_HZ = (1.0, 2.0, 3.0, 4.0, 5.0)
 
 
-@dataclass(frozen=True)
-class _Job:
-    kind: str
-    key: tuple[float, ...]
-    seed: int = 1
-    cycles: int = 3
-    duration_s: float = 60.0
-
-
-def _run(job: _Job) -> tuple[_Job, dict[str, Any]]:
-    from ..core import LoadParams, RoadParams, SineExcitation, StepExcitation, simulate_road, simulate_utm
-
-    if job.kind == 'step':
-        force_kn, load_kohm = job.key
-        result = simulate_utm(StepExcitation(force_kn * 1e3), 10.0 * job.cycles, load=LoadParams(load_kohm * 1e3))
-    elif job.kind == 'sine':
-        f_hz, force_kn = job.key
-        result = simulate_utm(SineExcitation(force_kn * 1e3, f_hz), job.cycles / f_hz)
-    else:
-        road = RoadParams(road_class=CLASSES[int(job.key[0])], seed=job.seed)
-        result = simulate_road(road, job.duration_s)
-    return job, result.report.to_dict()
-
-
-def _jobs(quick: bool) -> list[_Job]:
-    cycles_step, cycles_sine = (2, 5) if quick else (4, 20)
-    seeds = (1, 2) if quick else (1, 2, 3, 4, 5)
-    duration = 30.0 if quick else 60.0
-    jobs = [_Job('step', key, cycles=cycles_step) for key in PAPER['step']]
-    jobs += [_Job('sine', (f, force), cycles=cycles_sine) for f in FREQUENCIES_HZ for force in MAP_FORCES_KN]
-    jobs += [_Job('road', (float(i),), seed=s, duration_s=duration) for i in range(len(CLASSES)) for s in seeds]
-    return jobs
-
-
 def _diff(ours: float | None, theirs: float) -> str:
     if ours is None or not math.isfinite(ours) or theirs == 0:
         return '-'
@@ -114,18 +83,45 @@ Sweep = tuple[
 ]
 
 
+def study_file(quick: bool) -> Path:
+    """The paper's study (``config/paper.yaml``, or ``paper_quick.yaml``)."""
+    return share_file('config', 'paper_quick.yaml' if quick else 'paper.yaml')
+
+
 def sweep(quick: bool, workers: int | None = None) -> Sweep:
-    """Run every job on ``workers`` processes: reports by (F, R) step, (f, F) sine, class index road."""
-    jobs = _jobs(quick)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        results = list(pool.map(_run, jobs))
-    step = {j.key: r for j, r in results if j.kind == 'step'}
-    sine = {j.key: r for j, r in results if j.kind == 'sine'}
+    """Run the paper's study as ``piezo-bench sweep`` does (a local Dask cluster of ``workers``
+    processes): reports by (F, R) step, (f, F) sine, and class index road (one per seed)."""
+    from .study import load_study
+    from .sweep import ResultStore, run_sweep
+
+    with tempfile.TemporaryDirectory(prefix='piezo_bench_paper_') as folder:
+        outcome = run_sweep(load_study(study_file(quick)), Path(folder) / 'rows', workers=workers)
+        if outcome.failed:
+            msg = f'the paper study failed in {len(outcome.failed)} cells, first: {outcome.failed[0]}'
+            raise SweepError(msg)
+        rows = ResultStore(Path(folder) / 'rows').read().to_pylist()
+    step: dict[tuple[float, ...], dict[str, Any]] = {}
+    sine: dict[tuple[float, ...], dict[str, Any]] = {}
     roads: dict[int, list[dict[str, Any]]] = {}
-    for j, r in results:
-        if j.kind == 'road':
-            roads.setdefault(int(j.key[0]), []).append(r)
+    for row in rows:
+        report = _report_of(row)
+        if row['part'] == 'step':
+            step[(row['force_kn'], row['load_kohm'])] = report
+        elif row['part'] == 'sine':
+            sine[(row['frequency_hz'], row['force_kn'])] = report
+        else:
+            roads.setdefault(CLASSES.index(row['road_class']), []).append(report)
     return step, sine, roads
+
+
+def _report_of(row: dict[str, Any]) -> dict[str, Any]:
+    """A row's figures as the report's sections (``measured.P_ele_W`` -> ``['measured']['P_ele_W']``)."""
+    report: dict[str, Any] = {}
+    for column, value in row.items():
+        section, _, name = column.partition('.')
+        if section in ('ideal', 'measured') and value is not None:
+            report.setdefault(section, {})[name] = value
+    return report
 
 
 def _utm_table(
