@@ -80,3 +80,85 @@ def test_a_recorded_run_carries_the_contracts_channels(
     assert set(frames) == {*published, '/stack/law'}
     for topic, items in frames.items():
         assert {f.channels for f in items} == {TOPICS[topic].channel_names}, topic
+
+
+def _graph_of(
+    domain: int, expected: dict[str, tuple[set[str], set[str]]], timeout_s: float = 20.0
+) -> dict[str, tuple[set[str], set[str]]]:
+    """(topics published, topics subscribed) of each node of ``expected``, as the ROS graph of
+    ``domain`` shows them: the first view that equals ``expected`` (nodes make a circuit's
+    topics when /load/law arrives), else the last one, at ``timeout_s``."""
+    import time
+
+    import rclpy
+    from rclpy.context import Context
+
+    from piezo_bench.bench.graph import environment
+
+    ros_own = {'/rosout', '/parameter_events'}
+    context = Context()
+    with environment({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}):
+        rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node('contract_graph_probe', context=context)
+
+    def snapshot() -> dict[str, tuple[set[str], set[str]]]:
+        return {
+            name: (
+                {t for t, _ in node.get_publisher_names_and_types_by_node(name, '/')} - ros_own,
+                {t for t, _ in node.get_subscriber_names_and_types_by_node(name, '/')} - ros_own,
+            )
+            for name in expected
+        }
+
+    try:
+        deadline = time.monotonic() + timeout_s
+        seen: dict[str, tuple[set[str], set[str]]] = {}
+        while time.monotonic() < deadline and seen != expected:
+            present = {name for name, _ in node.get_node_names_and_namespaces()}
+            seen = snapshot() if set(expected) <= present else {}
+            time.sleep(0.1)
+        return seen
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_every_node_publishes_and_reads_what_the_contract_says(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """The ROS graph of a running bench (road, a circuit, recorded, live view) against the contract:
+    each node's publishers and subscriptions are exactly the topics the contract lists it on."""
+    import socket
+    import threading
+
+    with socket.socket() as probe:
+        probe.bind(('127.0.0.1', 0))
+        port = probe.getsockname()[1]
+    config = RunConfig(scenario='road', duration_s=4.0, circuit='bridge', real_time=True)
+    domain = int(os.environ['ROS_DOMAIN_ID'])
+    runner = BenchRunner(
+        'road',
+        config.node_overrides(),
+        bag=tmp_path / 'bag',
+        domain_id=domain,
+        log_dir=tmp_path / 'logs',
+        total_frames=config.total_frames(),
+        live={'host': '127.0.0.1', 'port': port},
+    )
+    done: list[object] = []
+    thread = threading.Thread(target=lambda: done.append(runner.run()), daemon=True)
+    thread.start()
+    names = sorted({*PIPELINES['road'], 'recorder', 'live_view'})
+    expected = {
+        name: (
+            {t.name for t in TOPICS.values() if name in t.publishers},
+            {t.name for t in TOPICS.values() if name in t.readers},
+        )
+        for name in names
+    }
+    try:
+        graph = _graph_of(domain, expected)
+    finally:
+        thread.join(120)
+    assert done, 'the run did not end'
+    for name in names:
+        assert graph.get(name, (None,))[0] == expected[name][0], f'{name} publishes'
+        assert graph.get(name, (None, None))[1] == expected[name][1], f'{name} reads'
