@@ -244,7 +244,9 @@ def _stop(processes: list[subprocess.Popen[bytes]]) -> None:
 @pytest.fixture
 def bench(tmp_path: Path) -> Iterator[Bench]:
     """The bench in a private ROS domain for this test; everything it started is stopped after."""
-    domain = random.Random(f'{os.getpid()} {tmp_path}').randint(101, 119)
+    # 1-100: the domains ROS 2 calls safe on Linux (the ports of 102 and up may fall in the
+    # ephemeral range); spread by process and test, so that concurrent test sessions differ
+    domain = random.Random(f'{os.getpid()} {tmp_path}').randint(1, 100)
     fixture = Bench(tmp_path, domain)
     try:
         yield fixture
