@@ -32,6 +32,11 @@
   <exec_depend>ros2launch</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- the live view's protocol tests read it as a Foxglove client would, and the sweep
+       tests watch the local cluster's processes; mcap (the exported file's reader) has no
+       rosdep key: pip, as the README's full-install section says -->
+  <test_depend>python3-websockets</test_depend>
+  <test_depend>python3-psutil</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
