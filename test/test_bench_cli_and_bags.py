@@ -46,6 +46,7 @@ def _cli(*args: str, env: dict[str, str] | None = None, timeout: float = 300) ->
         (['run', 'utm', '--frequency-hz', '0'], 'frequency_hz must be > 0, got 0.0'),
         (['run', 'utm', '--bag', '/proc/x'], '/proc/x: cannot create the bag folder'),
         (['run', 'road', '--engine', 'inprocess', '--bag', '/proc/x/y'], '/proc/x/y: cannot create the bag folder'),
+        (['run', 'road', '--engine', 'inprocess', '--duration-s', '1e12'], 'holds 1e+15 samples, about 3.73e+08 GiB'),
     ],
 )
 def test_bad_input_gives_a_one_line_error(args: list[str], needle: str) -> None:

@@ -298,18 +298,27 @@ def test_a_40_cell_study_on_a_scheduler_and_two_workers(tmp_path: Path, cluster:
     ]
 
 
+def _start_sweep(tmp_path: Path, cells: int, duration_s: float, out: Path, *args: str) -> subprocess.Popen[str]:
+    """``sweep`` of ``cells`` roads (a seed each), one cell per task, in the background."""
+    seeds = ', '.join(str(s) for s in range(1, cells + 1))
+    study = _study(tmp_path, f'scenario: road\nfixed: {{duration_s: {duration_s}}}\ngrid: {{seed: [{seeds}]}}\n')
+    command = [*CLI, 'sweep', str(study), '--out', str(out), '--batch-size', '1', *args]
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_parts(out: Path, n: int, driver: subprocess.Popen[str]) -> None:
+    deadline = time.monotonic() + 120
+    while len(list(out.glob('part-*.parquet'))) < n:
+        assert driver.poll() is None, driver.communicate()
+        assert time.monotonic() < deadline, 'no cell finished'
+        time.sleep(0.01)
+
+
 def test_a_worker_killed_mid_study_loses_no_cell_and_stores_none_twice(tmp_path: Path, cluster: DaskCluster) -> None:
-    seeds = ', '.join(str(s) for s in range(1, 41))
-    study = _study(tmp_path, f'scenario: road\nfixed: {{duration_s: 30.0}}\ngrid: {{seed: [{seeds}]}}\n')
     out = tmp_path / 'rows'
-    command = [*CLI, 'sweep', str(study), '--out', str(out), '--scheduler', cluster.address, '--batch-size', '1']
-    driver = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    driver = _start_sweep(tmp_path, 40, 30.0, out, '--scheduler', cluster.address)
     try:
-        deadline = time.monotonic() + 120
-        while len(list(out.glob('part-*.parquet'))) < 3:
-            assert driver.poll() is None, driver.communicate()
-            assert time.monotonic() < deadline, 'no cell finished'
-            time.sleep(0.01)
+        _wait_for_parts(out, 3, driver)
         victim = cluster.workers[0]
         victim.send_signal(signal.SIGKILL)
         stored_at_kill = len(list(out.glob('part-*.parquet')))
@@ -339,17 +348,10 @@ def test_monte_carlo_rows_follow_the_study_seed(tmp_path: Path, cluster: DaskClu
 
 
 def test_ctrl_c_keeps_the_finished_rows_and_leaves_no_worker(tmp_path: Path) -> None:
-    seeds = ', '.join(str(s) for s in range(1, 201))
-    study = _study(tmp_path, f'scenario: road\nfixed: {{duration_s: 60.0}}\ngrid: {{seed: [{seeds}]}}\n')
     out = tmp_path / 'rows'
-    command = [*CLI, 'sweep', str(study), '--out', str(out), '--workers', '2', '--batch-size', '1']
-    driver = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    driver = _start_sweep(tmp_path, 200, 60.0, out, '--workers', '2')
     try:
-        deadline = time.monotonic() + 120
-        while len(list(out.glob('part-*.parquet'))) < 2:
-            assert driver.poll() is None, driver.communicate()
-            assert time.monotonic() < deadline, 'no cell finished'
-            time.sleep(0.02)
+        _wait_for_parts(out, 2, driver)
         children = psutil.Process(driver.pid).children(recursive=True)
         assert len(children) >= 2  # the local cluster's processes
         driver.send_signal(signal.SIGINT)

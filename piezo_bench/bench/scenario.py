@@ -17,7 +17,14 @@ if TYPE_CHECKING:  # the engines load numba and scipy: only when a run needs the
 from ..csvio import read_columns
 from .stack_params import stack_overrides
 
-__all__ = ['RunConfig', 'report_dict', 'run_inprocess']
+__all__ = [
+    'SIGNAL_BYTES_PER_SAMPLE',
+    'RunConfig',
+    'check_fits_in_memory',
+    'memory_available_bytes',
+    'report_dict',
+    'run_inprocess',
+]
 
 
 @dataclass(frozen=True)
@@ -233,8 +240,40 @@ class RunConfig:
         return overrides
 
 
+# What the in-process engine holds per sample (every signal of the run, for its report and
+# its bag): peak RSS grew by 259 B per sample from a 60 s to a 300 s road with the resistor,
+# 375 B with the bridge (2026-12-16); 400 B covers both, with some room.
+SIGNAL_BYTES_PER_SAMPLE = 400
+
+
+def memory_available_bytes() -> int | None:
+    """``MemAvailable`` of ``/proc/meminfo`` (what can be allocated without swapping); None elsewhere."""
+    try:
+        for line in Path('/proc/meminfo').read_text().splitlines():
+            if line.startswith('MemAvailable:'):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_fits_in_memory(config: RunConfig) -> None:
+    """A one-line `ParameterError` if the run's signals cannot fit in this machine's free memory."""
+    samples = round(config.resolved_duration_s() * config.sample_rate_hz) + 1
+    needed = samples * SIGNAL_BYTES_PER_SAMPLE
+    available = memory_available_bytes()
+    if available is not None and needed > available:
+        msg = (
+            f'a {config.resolved_duration_s():g} s run at {config.sample_rate_hz:g} Hz holds {samples:.3g} samples, '
+            f'about {needed / 2**30:.3g} GiB in memory; {available / 2**30:.3g} GiB are free '
+            f'(a shorter --duration-s, or several runs)'
+        )
+        raise ParameterError(msg)
+
+
 def run_inprocess(config: RunConfig) -> tuple[SimulationResult, dict[str, Any]]:
     """Run the tightly coupled in-process engine; return the result and its report dict."""
+    check_fits_in_memory(config)  # before anything is allocated
     from ..core.engine import simulate_road, simulate_utm
 
     duration = config.resolved_duration_s()

@@ -12,7 +12,7 @@ from ..core.errors import ParameterError
 from ..core.params import HysteresisParams, TransducerParams
 from ..csvio import InputFileError
 
-__all__ = ['read_stack_params', 'stack_from_dict', 'stack_overrides', 'transducer_params_yaml']
+__all__ = ['read_stack_params', 'read_yaml', 'stack_from_dict', 'stack_overrides', 'transducer_params_yaml']
 
 _SCALARS = ('mass_kg', 'damping_n_s_per_m', 'stiffness_n_per_m', 'capacitance_f', 'coupling_n_per_v')
 _HYSTERESIS = ('enabled', 'thresholds_v', 'slopes_f')
@@ -31,17 +31,22 @@ def transducer_params_yaml(params: TransducerParams) -> str:
     return yaml.safe_dump(document, sort_keys=False, default_flow_style=None)
 
 
-def read_stack_params(path: str | Path) -> TransducerParams:
-    """The stack of a transducer parameters file; a one-line `InputFileError` names what is wrong."""
-    path = Path(path)
+def read_yaml(path: Path, what: str) -> Any:
+    """The YAML document in ``path``; a one-line `InputFileError` if it cannot be read or parsed."""
     try:
-        document = yaml.safe_load(path.read_text(encoding='utf-8'))
+        return yaml.safe_load(path.read_text(encoding='utf-8'))
     except OSError as exc:
-        msg = f'{path}: cannot read the stack parameters ({exc.strerror or exc})'
+        msg = f'{path}: cannot read the {what} ({exc.strerror or exc})'
         raise InputFileError(msg) from None
     except yaml.YAMLError as exc:
         msg = f'{path}: not YAML ({str(exc).splitlines()[0]})'
         raise InputFileError(msg) from None
+
+
+def read_stack_params(path: str | Path) -> TransducerParams:
+    """The stack of a transducer parameters file; a one-line `InputFileError` names what is wrong."""
+    path = Path(path)
+    document = read_yaml(path, 'stack parameters')
     try:
         stack = document['transducer']['ros__parameters']['stack']
     except (KeyError, TypeError):

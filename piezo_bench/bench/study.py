@@ -32,7 +32,6 @@ from pathlib import Path
 from typing import Any, get_type_hints
 
 import numpy as np
-import yaml
 
 from .. import __version__
 from ..core.efficiency import EnergyBalance, PowerFigures
@@ -40,8 +39,8 @@ from ..core.errors import ParameterError
 from ..core.params import TransducerParams
 from ..csvio import InputFileError
 from ..jsonio import json_safe
-from .scenario import RunConfig
-from .stack_params import read_stack_params
+from .scenario import RunConfig, check_fits_in_memory
+from .stack_params import read_stack_params, read_yaml
 
 __all__ = [
     'AXES',
@@ -215,14 +214,7 @@ class Cell:
 def load_study(path: str | Path) -> Study:
     """Read and check a study file; a one-line `InputFileError` or `ParameterError` names the problem."""
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except OSError as exc:
-        msg = f'{path}: cannot read the study ({exc.strerror or exc})'
-        raise InputFileError(msg) from None
-    except yaml.YAMLError as exc:
-        msg = f'{path}: not YAML ({str(exc).splitlines()[0]})'
-        raise InputFileError(msg) from None
+    document = read_yaml(path, 'study')
     return parse_study(document, path.parent.resolve(), str(path), default_name=path.stem)
 
 
@@ -382,11 +374,14 @@ def _random_axis(axis: str, spec: Any, where: str) -> RandomAxis:
     return RandomAxis(axis, distribution, (a, b))
 
 
+def _did_you_mean(name: Any, known: tuple[str, ...]) -> str:
+    close = difflib.get_close_matches(str(name), known, n=1)
+    return f' (did you mean {close[0]}?)' if close else ''
+
+
 def _axis_name(axis: Any, where: str, kind: str) -> str:
     if axis not in AXES:
-        close = difflib.get_close_matches(str(axis), AXES, n=1)
-        hint = f' (did you mean {close[0]}?)' if close else ''
-        msg = f'{where}: {kind} axis {axis!r} is not a run option{hint}'
+        msg = f'{where}: {kind} axis {axis!r} is not a run option{_did_you_mean(axis, AXES)}'
         raise ParameterError(msg)
     return str(axis)
 
@@ -439,9 +434,7 @@ def _outputs(value: Any, where: str) -> tuple[str, ...] | None:
         raise InputFileError(msg)
     for name in value:
         if name not in FIGURES:
-            close = difflib.get_close_matches(str(name), FIGURES, n=1)
-            hint = f' (did you mean {close[0]}?)' if close else ''
-            msg = f'{where}: output {name!r} is not a report figure{hint}'
+            msg = f'{where}: output {name!r} is not a report figure{_did_you_mean(name, FIGURES)}'
             raise ParameterError(msg)
     return tuple(value)
 
@@ -458,9 +451,7 @@ def _mapping(value: Any, where: str, what: str) -> Mapping[str, Any]:
 def _known_keys(doc: Mapping[str, Any], known: tuple[str, ...], where: str, what: str) -> None:
     for key in doc:
         if key not in known:
-            close = difflib.get_close_matches(str(key), known, n=1)
-            hint = f' (did you mean {close[0]}?)' if close else ''
-            msg = f'{where}: unknown {what} key {key!r}{hint}; known: {", ".join(known)}'
+            msg = f'{where}: unknown {what} key {key!r}{_did_you_mean(key, known)}; known: {", ".join(known)}'
             raise InputFileError(msg)
 
 
@@ -491,6 +482,7 @@ def _config(study: Study, part: StudyPart, values: Mapping[str, Any]) -> tuple[R
             stack = dataclasses.replace(stack or TransducerParams(), **stack_values)
         config = RunConfig(scenario=part.scenario, stack=stack, **settings)
         config.node_overrides()  # the road class, the excitation, the profile files: checked as a run would
+        check_fits_in_memory(config)  # (here; a remote worker checks its own memory again)
     except (ParameterError, InputFileError) as exc:
         where = study.source if part.name == 'main' else f'{study.source}: part {part.name}'
         msg = f'{where}: {here}: {exc}'
