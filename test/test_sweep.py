@@ -21,7 +21,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from piezo_bench.bench.study import FIGURES, load_study, parse_study
-from piezo_bench.bench.sweep import ResultStore, default_batch_size
+from piezo_bench.bench.sweep import ResultStore, batches_of
 from piezo_bench.core import ParameterError
 from piezo_bench.csvio import InputFileError
 
@@ -239,10 +239,16 @@ def test_study_outputs_are_the_report_figures_a_run_has() -> None:
     assert names == set(FIGURES)
 
 
-def test_batches_are_small_enough_to_share_and_big_enough_to_be_cheap() -> None:
-    assert default_batch_size(40, 2) == 5
-    assert default_batch_size(3, 2) == 1
-    assert default_batch_size(10**6, 2) == 16
+def test_batches_are_cheap_at_first_and_single_cells_at_the_end() -> None:
+    cells = list(range(200))
+    sizes = [len(b) for b in batches_of(cells, 2)]  # type: ignore[arg-type]
+    assert sum(sizes) == 200
+    assert sizes[0] == 16
+    assert sizes == sorted(sizes, reverse=True)
+    assert sizes[-4:] == [1, 1, 1, 1]
+    assert [b[0] for b in batches_of(cells, 2)][:2] == [0, 16]  # type: ignore[arg-type]
+    assert [len(b) for b in batches_of(cells[:7], 2, batch_size=3)] == [3, 3, 1]  # type: ignore[arg-type]
+    assert len(batches_of(list(range(10**6)), 2)) < 10**6 / 15  # type: ignore[arg-type]
 
 
 # --- sweeps on a real cluster --------------------------------------------------------------
@@ -282,14 +288,15 @@ def test_a_40_cell_study_on_a_scheduler_and_two_workers(tmp_path: Path, cluster:
 
     again = _sweep(str(study), '--out', str(out), '--scheduler', cluster.address, '--resume')
     assert again.returncode == 0, again.stderr
-    assert '40 stored before, 0 computed now' in again.stdout
+    assert '40 stored before, 0 computed now: nothing left to run' in again.stdout
     assert len(ResultStore(out).read()) == 40
 
     summary = _sweep('--summary', str(out))
     assert summary.returncode == 0, summary.stderr
     assert 'grouped by road_class, speed_kmh, load_kohm' in summary.stdout
     assert summary.stdout.count('measured.P_ele_W') == 1
-    plots = sorted(p.name for p in (out / 'summary').glob('*.png'))
+    assert pq.read_table(out).num_rows == 40  # the plots do not stand in the dataset's way
+    plots = sorted(p.name for p in (out / '_summary').glob('*.png'))
     assert plots == [
         'main_distribution_load_kohm.png',
         'main_distribution_road_class.png',
@@ -360,6 +367,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_leaves_no_worker(tmp_path: Path) -> 
         _stop([driver])  # type: ignore[list-item]
     assert driver.returncode == 130, stderr
     assert 'piezo-bench: interrupted' in stderr
+    assert 'piezo-bench: stopping: storing the ' in stderr  # the cells in progress finished and were kept
     _, alive = psutil.wait_procs(children, timeout=30)
     assert not alive, f'left running: {[p.pid for p in alive]}'
     parts = list(out.glob('part-*.parquet'))
@@ -402,3 +410,54 @@ def test_rows_are_not_mixed_without_resume(tmp_path: Path) -> None:
     (tmp_path / 'rows' / 'part-bad.parquet').write_text('not parquet')
     with pytest.raises(InputFileError, match=r'part-bad\.parquet: not a readable Parquet file'):
         ResultStore(tmp_path / 'rows').read()
+
+
+def test_cells_of_two_parts_or_two_draws_are_stored_apart_even_when_their_runs_agree(
+    tmp_path: Path, cluster: DaskCluster
+) -> None:
+    """A part and a draw make a cell: the same configuration twice is two rows, never one or three."""
+    study = _study(
+        tmp_path,
+        """
+        parts:
+          a: {scenario: road, fixed: {duration_s: 1.0}, grid: {speed_kmh: [30.0, 50.0]}}
+          b: {scenario: road, fixed: {duration_s: 1.0}, grid: {speed_kmh: [50.0]},
+              random: {samples: 3, axes: {load_kohm: {distribution: normal, mean: 51.43, std: 0.0}}}}
+        """,
+    )
+    out = tmp_path / 'rows'
+    result = _sweep(str(study), '--out', str(out), '--scheduler', cluster.address, '--batch-size', '5')
+    assert result.returncode == 0, result.stderr
+    rows = ResultStore(out).read().to_pylist()
+    assert [(r['part'], r['speed_kmh'], r['sample']) for r in rows] == [
+        ('a', 30.0, None),
+        ('a', 50.0, None),
+        ('b', 50.0, 0),
+        ('b', 50.0, 1),
+        ('b', 50.0, 2),
+    ]
+    assert len({r['cell_key'] for r in rows}) == 5
+    assert len({r['measured.P_ele_W'] for r in rows[1:]}) == 1  # one run, four cells
+
+
+def test_resume_goes_on_with_the_same_study_only(tmp_path: Path) -> None:
+    first = parse_study({'name': 's', 'scenario': 'road', 'grid': {'seed': [1, 2]}}, tmp_path)
+    grown = parse_study({'name': 's', 'scenario': 'road', 'grid': {'seed': [1, 2, 3]}}, tmp_path)
+    other = parse_study({'name': 's', 'scenario': 'road', 'grid': {'speed_kmh': [40.0]}}, tmp_path)
+    store = ResultStore(tmp_path / 'rows')
+    store.prepare(first, resume=False)
+    store.write([{'cell_key': 'k', 'cell_index': 0}])
+    ResultStore(tmp_path / 'rows').prepare(grown, resume=True)  # the grid may grow
+    with pytest.raises(InputFileError, match='holds the rows of another study'):
+        ResultStore(tmp_path / 'rows').prepare(other, resume=True)
+
+
+def test_a_sweep_that_cannot_start_leaves_no_folder_and_one_line(tmp_path: Path) -> None:
+    study = _study(tmp_path, 'scenario: road\nfixed: {duration_s: 1.0}\n')
+    for address, expected in (('127.0.0.1:8799x', 'cannot reach the Dask scheduler at 127.0.0.1:8799x'),):
+        result = _sweep(str(study), '--out', str(tmp_path / 'rows'), '--scheduler', address, timeout=60)
+        assert result.returncode == 2, result.stderr
+        assert result.stderr.startswith('piezo-bench: error: '), result.stderr
+        assert expected in result.stderr
+        assert result.stderr.count('\n') == 1, result.stderr
+    assert not (tmp_path / 'rows').exists()

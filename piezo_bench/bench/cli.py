@@ -270,14 +270,18 @@ def _command_sweep(args: argparse.Namespace) -> int:
         workers=args.workers,
         resume=args.resume,
         batch_size=args.batch_size,
-        progress=_sweep_progress,
+        progress=_SweepProgress(),
+        notice=lambda text: print(f'piezo-bench: {text}', file=sys.stderr, flush=True),
     )
     where = args.scheduler or 'a local cluster'
-    print(
-        f'study {study.name}: {outcome.cells} cells; {outcome.stored_before} stored before, '
-        f'{outcome.computed} computed now on {where} ({outcome.workers} workers, {outcome.batch_size} cells per task) '
-        f'in {outcome.wall_s:.1f} s'
-    )
+    head = f'study {study.name}: {outcome.cells} cells; {outcome.stored_before} stored before, '
+    if outcome.computed or outcome.failed:
+        print(
+            f'{head}{outcome.computed} computed now on {where} ({outcome.workers} workers, '
+            f'up to {outcome.batch_size} cells per task) in {outcome.wall_s:.1f} s'
+        )
+    else:
+        print(f'{head}0 computed now: nothing left to run')
     for line in outcome.failed:
         print(f'piezo-bench: failed: {line}', file=sys.stderr)
     print(f'rows in {args.out} (piezo-bench sweep --summary {args.out})')
@@ -290,20 +294,27 @@ def _command_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sweep_progress(done: int, total: int, elapsed_s: float) -> None:
+class _SweepProgress:
     """Cells done, cells per second and time left: a bar on a terminal, a line per tenth otherwise."""
-    rate = done / elapsed_s if elapsed_s > 0 else 0.0
-    left = (total - done) / rate if rate > 0 else math.inf
-    text = f'{done}/{total} cells, {rate:.1f} cells/s, {left:.0f} s left' if math.isfinite(left) else f'{done}/{total}'
-    if sys.stderr.isatty():
-        width = 30
-        filled = round(width * done / total)
-        sys.stderr.write(f'\r[{"#" * filled}{"." * (width - filled)}] {text}   ')
-        if done >= total:
-            sys.stderr.write('\n')
-    elif done == total or (10 * done) // total != (10 * (done - 1)) // total:
-        sys.stderr.write(f'piezo-bench: sweep {text}\n')
-    sys.stderr.flush()
+
+    def __init__(self) -> None:
+        self._tenths = 0
+
+    def __call__(self, done: int, total: int, elapsed_s: float) -> None:
+        rate = done / elapsed_s if elapsed_s > 0 else 0.0
+        left = (total - done) / rate if rate > 0 else math.inf
+        text = f'{done}/{total} cells, {rate:.1f} cells/s'
+        text += f', {left:.0f} s left' if math.isfinite(left) else ''
+        if sys.stderr.isatty():
+            width = 30
+            filled = round(width * done / total)
+            sys.stderr.write(f'\r[{"#" * filled}{"." * (width - filled)}] {text}   ')
+            if done >= total:
+                sys.stderr.write('\n')
+        elif (10 * done) // total > self._tenths:
+            self._tenths = (10 * done) // total
+            sys.stderr.write(f'piezo-bench: sweep {text}\n')
+        sys.stderr.flush()
 
 
 def _command_import(args: argparse.Namespace) -> int:

@@ -13,8 +13,9 @@ study of its own. ``outputs:`` lists the report figures to keep (default: all of
 
 Every cell's configuration is built and checked here, so a misspelt axis or an impossible
 value (a class Z road, a negative draw of a capacitance) is one line naming it, before any
-run starts. A cell's key is a hash of its whole configuration, the contents of the files it
-reads and the package's version: ``sweep --resume`` skips the keys already stored.
+run starts. A cell's key is a hash of its part and draw, its whole configuration, the
+contents of the files it reads and the package's version: ``sweep --resume`` skips the keys
+already stored.
 """
 
 from __future__ import annotations
@@ -177,6 +178,14 @@ class Study:
     def cells(self) -> int:
         return sum(part.cells for part in self.parts)
 
+    def identity(self) -> dict[str, Any]:
+        """What a study's stored rows belong to: all of `describe` but the grid's values, which
+        ``--resume`` may extend (the summary takes the rows of the grid it is given)."""
+        described = self.describe()
+        for part in described['parts']:
+            part['grid'] = list(part['grid'])
+        return described
+
     def describe(self) -> dict[str, Any]:
         """What the summary needs of the study: its parts and their axes (stored beside the rows)."""
         return {
@@ -258,8 +267,14 @@ def expand(study: Study) -> list[Cell]:
                 if sample is not None:
                     values.update({name: draw[sample] for name, draw in draws.items()})
                 config, used_files = _config(study, part, values)
-                key = _cell_key(config, [_file_digest(p, files) for p in used_files])
+                key = _cell_key(part.name, sample, config, [_file_digest(p, files) for p in used_files])
                 cells.append(Cell(len(cells), part.name, values, sample, config, key))
+    seen: dict[str, Cell] = {}
+    for cell in cells:
+        if cell.key in seen:  # cannot happen with distinct grid values; a row is one cell's
+            msg = f'{study.source}: cells {seen[cell.key].index} and {cell.index} are the same run ({cell.values})'
+            raise ParameterError(msg)
+        seen[cell.key] = cell
     return cells
 
 
@@ -496,8 +511,14 @@ def _file_digest(path: Path, seen: dict[Path, str]) -> str:
     return seen[path]
 
 
-def _cell_key(config: RunConfig, file_digests: list[str]) -> str:
-    """A hash of everything that makes a cell's result: its configuration, its files, the version."""
-    document = {'config': json_safe(config.to_dict()), 'files': file_digests, 'version': __version__}
-    text = json.dumps(document, sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:32]
+def _cell_key(part: str, sample: int | None, config: RunConfig, file_digests: list[str]) -> str:
+    """A hash of what makes a cell and its result: its part and draw (two cells of one study
+    may run the same configuration), its configuration, the files it reads, the version."""
+    document = {
+        'part': part,
+        'sample': sample,
+        'config': json_safe(config.to_dict()),
+        'files': file_digests,
+        'version': __version__,
+    }
+    return hashlib.sha256(json.dumps(document, sort_keys=True).encode()).hexdigest()[:32]

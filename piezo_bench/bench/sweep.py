@@ -17,6 +17,7 @@ Dask, distributed and pyarrow are imported here only, when a sweep runs.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -40,7 +41,7 @@ if TYPE_CHECKING:
     import pyarrow as pa
     from distributed import Client
 
-__all__ = ['ResultStore', 'SweepError', 'SweepOutcome', 'default_batch_size', 'row_schema', 'run_cells', 'run_sweep']
+__all__ = ['ResultStore', 'SweepError', 'SweepOutcome', 'batches_of', 'row_schema', 'run_cells', 'run_sweep']
 
 STUDY_FILE = '_study.json'  # a leading _: Parquet readers of the folder skip it
 MAX_BATCH = 16
@@ -61,7 +62,7 @@ class SweepOutcome:
     wall_s: float = 0.0  # the whole sweep, the cluster's start-up included
     work_s: float = 0.0  # from the first task's submission to the last row stored
     workers: int = 0
-    batch_size: int = 0
+    batch_size: int = 0  # the largest batch (batches shrink towards the end)
 
 
 class ResultStore:
@@ -79,6 +80,15 @@ class ResultStore:
         if self.parts() and not resume:
             msg = f'{self.out}: holds the rows of a study already; give --resume to go on with it, or a new --out'
             raise InputFileError(msg)
+        if self.parts() and (self.out / STUDY_FILE).exists():
+            stored = self.study()
+            stored.pop('version', None)
+            if _identity(stored) != json_safe(study.identity()):
+                msg = (
+                    f'{self.out}: holds the rows of another study ({stored.get("name")!r}, or other axes, draws '
+                    'or outputs); --resume goes on with the same study (its grid may grow): give a new --out'
+                )
+                raise InputFileError(msg)
         try:
             self.out.mkdir(parents=True, exist_ok=True)
             description = {**study.describe(), 'version': __version__}
@@ -105,7 +115,7 @@ class ResultStore:
         import pyarrow.parquet as pq
 
         keys = self.keys()
-        fresh = [row for row in rows if row['cell_key'] not in keys]
+        fresh = list({row['cell_key']: row for row in rows if row['cell_key'] not in keys}.values())
         if not fresh:
             return 0
         path = self.out / f'part-{time.strftime("%Y%m%dT%H%M%S")}-{uuid.uuid4().hex[:12]}.parquet'
@@ -171,6 +181,12 @@ def _interrupt_deferred() -> Iterator[None]:
         raise KeyboardInterrupt
 
 
+def _identity(described: dict[str, Any]) -> dict[str, Any]:
+    for part in described.get('parts', []):
+        part['grid'] = list(part.get('grid', {}))
+    return described
+
+
 def row_schema(outputs: tuple[str, ...] | None = None) -> pa.Schema:
     """The columns of every row of a study, in one schema: every file of the folder has it,
     so any Parquet reader of the folder (pyarrow, pandas, Dask) sees one table."""
@@ -206,7 +222,7 @@ def run_cells(cells: Sequence[Cell], outputs: tuple[str, ...] | None = None) -> 
         started = time.perf_counter()
         try:
             _, report = run_inprocess(cell.config)
-        except (ValueError, ArithmeticError) as exc:  # ParameterError, InputFileError, a model's refusal
+        except Exception as exc:  # a model's refusal (ParameterError), a bug: this cell fails, not the study
             failures.append(f'cell {cell.index} ({_values_text(cell)}): {type(exc).__name__}: {exc}')
             continue
         row: dict[str, Any] = {
@@ -217,12 +233,13 @@ def run_cells(cells: Sequence[Cell], outputs: tuple[str, ...] | None = None) -> 
             **cell_inputs(cell.config),
             **cell.values,  # the axes as the study wrote them (a file axis: its path there)
             **report_figures(report, outputs),
-            'cell_wall_time_s': time.perf_counter() - started,
             'engine_wall_time_s': report['engine_wall_time_s'],
             'worker': worker,
             'version': __version__,
         }
-        rows.append(json_safe(row))
+        row = json_safe(row)
+        row['cell_wall_time_s'] = time.perf_counter() - started  # the worker's whole time on the cell
+        rows.append(row)
     return rows, failures
 
 
@@ -246,10 +263,18 @@ def _values_text(cell: Cell) -> str:
     return ', '.join(f'{k}={v!r}' for k, v in cell.values.items()) or 'fixed settings'
 
 
-def default_batch_size(cells: int, workers: int) -> int:
-    """Cells per task: at least four tasks per worker (a lost worker costs little, the
-    progress moves), at most `MAX_BATCH` cells (a batch is what Ctrl-C may lose)."""
-    return max(1, min(MAX_BATCH, math.ceil(cells / (4 * max(1, workers)))))
+def batches_of(cells: Sequence[Cell], workers: int, batch_size: int | None = None) -> list[list[Cell]]:
+    """The tasks of a sweep: ``batch_size`` cells each if given, else guided: each batch a
+    quarter of what is left per worker, at most `MAX_BATCH` cells (a task costs the
+    scheduler ~2 ms, and a batch is what a lost worker reruns), shrinking to single cells
+    at the end, so that no worker is left with a long batch while the others idle."""
+    out: list[list[Cell]] = []
+    i = 0
+    while i < len(cells):
+        size = batch_size or max(1, min(MAX_BATCH, math.ceil((len(cells) - i) / (4 * max(1, workers)))))
+        out.append(list(cells[i : i + size]))
+        i += size
+    return out
 
 
 # Dask's nannies start workers with MALLOC_TRIM_THRESHOLD_=65536. Setting it turns off
@@ -268,7 +293,7 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Client]:
     if scheduler is not None:
         try:
             client = Client(scheduler, timeout='10s')
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError, TypeError) as exc:  # down, or not an address
             msg = f'cannot reach the Dask scheduler at {scheduler} ({exc})'
             raise ParameterError(msg) from None
         with client:
@@ -284,7 +309,7 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Client]:
             processes=True,
             host='127.0.0.1',
             dashboard_address=None,
-            silence_logs=logging.ERROR,
+            silence_logs=logging.CRITICAL,  # a cell's error is the study's to report
         )
     try:
         with Client(cluster) as client:
@@ -305,8 +330,14 @@ def run_sweep(
     resume: bool = False,
     batch_size: int | None = None,
     progress: Progress | None = None,
+    notice: Callable[[str], None] | None = None,
 ) -> SweepOutcome:
-    """Run every cell of ``study`` not stored in ``out`` yet, on Dask; store rows as batches finish."""
+    """Run every cell of ``study`` not stored in ``out`` yet, on Dask; store rows as batches finish.
+
+    A KeyboardInterrupt (Ctrl-C) stops it gracefully: no new batch starts, the batches in
+    progress finish and are stored (``notice`` says so), then it is raised again; a second
+    one drops them. ``progress(done, total, seconds)`` follows the cells.
+    """
     if workers is not None and workers < 1:
         msg = f'--workers must be >= 1, got {workers}'
         raise ParameterError(msg)
@@ -315,12 +346,35 @@ def run_sweep(
         raise ParameterError(msg)
     cells = expand(study)  # every cell checked before anything starts
     store = ResultStore(out)
+    new_folder = not store.out.exists()
     store.prepare(study, resume)
     stored = store.keys()
     todo = [cell for cell in cells if cell.key not in stored]
     outcome = SweepOutcome(cells=len(cells), stored_before=len(cells) - len(todo), computed=0)
     if not todo:
         return outcome
+    try:
+        _run_on_cluster(study, todo, store, outcome, scheduler, workers, batch_size, progress, notice)
+    except BaseException:
+        if new_folder and not store.parts():  # nothing ran: leave no folder behind
+            (store.out / STUDY_FILE).unlink(missing_ok=True)
+            with contextlib.suppress(OSError):
+                store.out.rmdir()
+        raise
+    return outcome
+
+
+def _run_on_cluster(
+    study: Study,
+    todo: list[Cell],
+    store: ResultStore,
+    outcome: SweepOutcome,
+    scheduler: str | None,
+    workers: int | None,
+    batch_size: int | None,
+    progress: Progress | None,
+    notice: Callable[[str], None] | None,
+) -> None:
     started = time.perf_counter()
     with _client(scheduler, workers) as client:
         from distributed import as_completed
@@ -334,23 +388,40 @@ def run_sweep(
         except Exception as exc:  # a worker without the package, or with another version of it
             msg = f'the Dask workers cannot load the bench: {type(exc).__name__}: {exc}'
             raise SweepError(msg) from None
-        outcome.batch_size = batch_size or default_batch_size(len(todo), outcome.workers)
-        batches = [todo[i : i + outcome.batch_size] for i in range(0, len(todo), outcome.batch_size)]
+        batches = batches_of(todo, outcome.workers, batch_size)
+        outcome.batch_size = max(len(batch) for batch in batches)
         futures = [client.submit(run_cells, batch, study.outputs, pure=False) for batch in batches]
         ready = time.perf_counter()  # the rate the progress shows: of the cluster at work
+
+        def store_batch(future: Any) -> None:
+            try:
+                rows, failures = future.result()
+            except Exception as exc:  # a worker lost too often (KilledWorker), an engine crash
+                msg = f'a batch of cells failed on the cluster: {type(exc).__name__}: {exc}'
+                raise SweepError(msg) from None
+            outcome.computed += store.write(rows, study.outputs)
+            outcome.failed += failures
+            if progress is not None:
+                progress(outcome.computed + len(outcome.failed), len(todo), time.perf_counter() - ready)
+
+        stored: set[str] = set()
         try:
-            for future in as_completed(futures):
-                try:
-                    rows, failures = future.result()
-                except Exception as exc:  # a worker lost too often (KilledWorker), an engine crash
-                    msg = f'a batch of cells failed on the cluster: {type(exc).__name__}: {exc}'
-                    raise SweepError(msg) from None
-                outcome.computed += store.write(rows, study.outputs)
-                outcome.failed += failures
-                if progress is not None:
-                    progress(outcome.computed + len(outcome.failed), len(todo), time.perf_counter() - ready)
+            try:
+                for future in as_completed(futures):
+                    store_batch(future)
+                    stored.add(future.key)
+            except KeyboardInterrupt:
+                # the first Ctrl-C: start nothing new, store what is running or finished
+                running = {key for keys in client.processing().values() for key in keys}
+                left = [f for f in futures if f.key not in stored and (f.key in running or f.status == 'finished')]
+                client.cancel([f for f in futures if f.key not in stored and f not in left])
+                if notice is not None and left:
+                    notice(f'stopping: storing the {len(left)} batches in progress (Ctrl-C again to drop them)')
+                for future in as_completed(left):
+                    if future.status == 'finished':
+                        store_batch(future)
+                raise
         finally:
-            client.cancel(futures)  # Ctrl-C: nothing more runs; what finished is stored
+            client.cancel(futures)  # nothing more runs; what finished is stored
     outcome.wall_s = time.perf_counter() - started
     outcome.work_s = time.perf_counter() - ready
-    return outcome

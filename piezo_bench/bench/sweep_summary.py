@@ -3,7 +3,9 @@
 Each group is one combination of a part's grid values; its statistics run over what the
 group spans: the road seeds (``seed`` is a grid axis the summary aggregates, not groups by)
 and the Monte Carlo draws. Plots: a heat map of a figure's group mean over two grid axes,
-and, per grid axis, the figure's distribution at each of the axis's values.
+and, per grid axis, the figure's distribution at each of the axis's values. Rows of grid
+values the study no longer lists (a resumed study whose grid changed) are left out, and
+counted.
 """
 
 from __future__ import annotations
@@ -18,12 +20,13 @@ import numpy as np
 from ..core.errors import ParameterError
 from .sweep import ResultStore
 
-__all__ = ['DEFAULT_FIGURES', 'GroupStats', 'group_stats', 'summarize']
+__all__ = ['DEFAULT_FIGURES', 'SUMMARY_FOLDER', 'GroupStats', 'group_stats', 'summarize']
 
 DEFAULT_FIGURES = ('ideal.P_ele_W', 'measured.P_ele_W', 'measured.eta_NP')
 CIRCUIT_DEFAULT_FIGURES = ('circuit.P_into_storage_W', 'circuit.P_dc_load_W')
 AGGREGATED_AXES = ('seed',)  # a road's seed is a sample of the road, like a draw
 QUANTILES = (0.05, 0.5, 0.95)
+SUMMARY_FOLDER = '_summary'  # a leading _: readers of the Parquet folder skip it
 
 GroupStats = dict[str, Any]
 
@@ -61,13 +64,15 @@ def summarize(
     store = ResultStore(out)
     study = store.study()
     table = store.read()
-    rows = table.to_pydict()
+    rows, outside = _in_grid(table.to_pydict(), study['parts'])
     names = list(figures) if figures else [f for f in (study.get('outputs') or _defaults(rows)) if _has(rows, f)]
     for name in names:
         if name not in rows:
             msg = f'{out}: the rows hold no figure {name!r} (they hold {", ".join(_figure_columns(rows))})'
             raise ParameterError(msg)
-    lines = [f'study {study["name"]}: {table.num_rows} rows in {out}']
+    lines = [f'study {study["name"]}: {table.num_rows - outside} rows in {out}']
+    if outside:
+        lines[0] += f' ({outside} more of grid values the study no longer lists, left out)'
     files: list[Path] = []
     for part in study['parts']:
         axes = [a for a, values in part['grid'].items() if a not in AGGREGATED_AXES]
@@ -79,8 +84,20 @@ def summarize(
         for name in names:
             lines += _table(rows, part['name'], axes, name)
         if plots:
-            files += _plots(rows, part, axes, names[0] if names else None, heatmap, out / 'summary')
+            files += _plots(rows, part, axes, names[0] if names else None, heatmap, out / SUMMARY_FOLDER)
     return '\n'.join(lines), files
+
+
+def _in_grid(rows: dict[str, list[Any]], parts: list[dict[str, Any]]) -> tuple[dict[str, list[Any]], int]:
+    """The rows whose part and grid values the study lists, and how many others there were."""
+    grids = {part['name']: part['grid'] for part in parts}
+    keep = [
+        i
+        for i, name in enumerate(rows['part'])
+        if name in grids and all(rows[axis][i] in values for axis, values in grids[name].items())
+    ]
+    total = len(rows['part'])
+    return {column: [values[i] for i in keep] for column, values in rows.items()}, total - len(keep)
 
 
 def _defaults(rows: dict[str, list[Any]]) -> tuple[str, ...]:
@@ -156,7 +173,9 @@ def _plots(
             if math.isfinite(value):
                 ax.text(j, i, f'{value:.3g}', ha='center', va='center', color='w', fontsize=8)
         fig.colorbar(image, ax=ax, label=f'{figure} (mean)')
-        ax.set_title(f'{part["name"]}: {figure} over {x_axis} and {y_axis}')
+        others = [a for a in varied if a not in pair]
+        over = f'mean over {", ".join([*others, "seeds and draws"])}' if others else 'mean over seeds and draws'
+        ax.set_title(f'{part["name"]}: {figure} over {x_axis} and {y_axis}\n({over})', fontsize=10)
         fig.tight_layout()
         files.append(save(fig, folder / f'{part["name"]}_heatmap_{x_axis}_{y_axis}.png'))
     for axis in varied:
