@@ -38,6 +38,7 @@ __all__ = [
     'efficiency_sample',
     'foxglove_channel',
     'json_schema',
+    'sample_count',
     'samples',
     'schema_json',
     'schemas',
@@ -101,16 +102,27 @@ def _number(value: float) -> str:
     return repr(value) if math.isfinite(value) else 'null'  # JSON has no NaN
 
 
-def samples(frame: Frame, step: int) -> list[tuple[int, bytes]]:
-    """``(log_time_ns, JSON message)`` of every ``step``-th sample of the run (by its index in
-    the run, so that frames of any length keep one grid). The JSON is made here, a sample in
-    one string: a live view of a run 70x faster than real time makes thousands a second."""
+def sample_count(frame: Frame, step: int) -> int:
+    """How many messages `samples` makes of ``frame`` at ``step``."""
+    return len(range(_first_sample(frame, step), frame.n_samples, step))
+
+
+def _first_sample(frame: Frame, step: int) -> int:
     first = round(frame.t0_s / frame.period_s) if frame.period_s > 0 else 0
-    start = (-first) % step
+    return (-first) % step
+
+
+def samples(frame: Frame, step: int, limit: int | None = None) -> list[tuple[int, bytes]]:
+    """``(log_time_ns, JSON message)`` of every ``step``-th sample of the run (by its index in
+    the run, so that frames of any length keep one grid), the first ``limit`` of them if given.
+    The JSON is made here, a sample in one string: a live view of a run 70x faster than real
+    time makes thousands a second."""
+    start = _first_sample(frame, step)
+    stop = frame.n_samples if limit is None else min(frame.n_samples, start + limit * step)
     keys = [f'"{name}":' for name in frame.channels]
-    columns = frame.values[:, start::step].tolist()
+    columns = frame.values[:, start:stop:step].tolist()
     out = []
-    for j, i in enumerate(range(start, frame.n_samples, step)):
+    for j, i in enumerate(range(start, stop, step)):
         t = frame.t0_s + i * frame.period_s
         fields = ','.join(key + _number(column[j]) for key, column in zip(keys, columns, strict=True))
         out.append((round(t * 1e9), f'{{"sim_time_s":{_number(t)},{fields}}}'.encode()))

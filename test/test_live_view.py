@@ -198,3 +198,18 @@ def test_every_contract_channel_is_in_its_schema(topic: str) -> None:
     assert {c.name: c.unit for c in TOPICS[topic].channels} == {
         k: v['description'] for k, v in properties.items() if k != 'sim_time_s'
     }
+
+
+@pytest.mark.parametrize(('t0_s', 'step'), [(0.0, 1), (0.0, 20), (0.137, 20), (0.05, 7)])
+def test_display_samples_stay_on_the_runs_grid_and_a_limit_only_cuts_the_tail(t0_s: float, step: int) -> None:
+    import numpy as np
+
+    from piezo_bench.foxglove_view import sample_count, samples
+    from piezo_bench.frames import Frame
+
+    frame = Frame(3, t0_s, 1e-3, ('force_N',), np.arange(100.0)[None, :])
+    every = samples(frame, step)
+    assert len(every) == sample_count(frame, step)
+    assert all(round(t / 1e6) % step == 0 for t, _ in every)  # every step-th sample of the run
+    for limit in (0, 1, 3, 1000):
+        assert samples(frame, step, limit=limit) == every[:limit]

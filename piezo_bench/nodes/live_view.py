@@ -29,6 +29,7 @@ from ..foxglove_view import (
     decimation,
     efficiency_sample,
     foxglove_channel,
+    sample_count,
     samples,
     schemas,
 )
@@ -121,8 +122,8 @@ class LiveViewNode(BenchNode):
             return  # nobody watches: nothing is built
         thinning = self._thinning[name]
         step = thinning.step(decimation(frame.period_s, self.display_rate_hz), frame.n_samples)
-        messages = samples(frame, step)
-        for log_time, message in messages[: thinning.take(len(messages))]:
+        granted = thinning.take(sample_count(frame, step))  # what the budget drops is not built
+        for log_time, message in samples(frame, step, limit=granted):
             channel.log(message, log_time, None)
 
     def _advance_time(self, frame: Frame) -> None:
