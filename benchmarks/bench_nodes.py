@@ -8,6 +8,9 @@ the cases interleaved so that the machine's noise falls on all alike: the run it
 start-up (processes, imports, discovery), the runner's whole run, and the whole
 ``piezo-bench run road --bag`` command as a user types it (interpreter start to exit).
 
+The start-up floor: 6 (7) bare rclpy processes (import rclpy, create one node, exit) started
+at once, against the bench's start-up of 6 nodes (6 and the recorder).
+
 A third case runs the plain bench beside an idle reader: one more process that subscribes
 to the eight frame topics with the recorder's QoS and never takes a message. What it adds
 is what any recorder costs the publishers before it does any work of its own.
@@ -92,6 +95,22 @@ def _idle_reader(domain: int) -> Iterator[None]:
         reader.wait(timeout=30)
 
 
+_BARE_NODE = (
+    'import rclpy, sys; rclpy.init(); node = rclpy.create_node(sys.argv[1]); node.destroy_node(); rclpy.try_shutdown()'
+)
+
+
+def _bare_rclpy(n: int, domain: int) -> float:
+    """The start-up floor: ``n`` bare rclpy processes (import, one node, exit) started at once,
+    with this interpreter and the bench's environment, until the last one has exited."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    started = time.monotonic()
+    procs = [subprocess.Popen([sys.executable, '-c', _BARE_NODE, f'bare_{k}'], env=env) for k in range(n)]
+    for proc in procs:
+        proc.wait(timeout=60)
+    return time.monotonic() - started
+
+
 def _cli_run(duration: float, bag: Path, domain: int) -> float:
     command = [sys.executable, '-m', 'piezo_bench.bench.cli', 'run', 'road', '--duration-s', f'{duration:g}']
     command += ['--seed', '1', '--bag', str(bag), '--domain-id', str(domain)]
@@ -121,7 +140,10 @@ def main() -> None:
     runs: dict[str, list[tuple[float, ...]]] = {key: [] for key, _ in cases}
     cpu: dict[str, dict[str, list[float]]] = {key: {} for key, _ in cases}
     commands = []
-    for i in range(args.repeats):  # interleaved: plain, idle reader, recorded, the CLI command
+    floors: dict[int, list[float]] = {6: [], 7: []}
+    for i in range(args.repeats):  # interleaved: plain, idle reader, recorded, the CLI command, the floors
+        for n in floors:
+            floors[n].append(_bare_rclpy(n, 149))
         for j, (key, _) in enumerate(cases):
             domain = 150 + 4 * i + j
             bag = work / f'bag_{i}' if key == 'recorded' else None
@@ -150,6 +172,12 @@ def main() -> None:
         each = ', '.join(f'{t:.2f}' for _, _, t in runs[key])
         print(f'runner total, each repeat, {label}: {each}')
     plain, idle, recorded = rows[0][1], rows[1][1], rows[2][1]
+    floor6, floor7 = (statistics.median(floors[n]) for n in (6, 7))
+    print(f'\nstart-up floor: 6 bare rclpy processes started at once {floor6:.2f} s, 7 of them {floor7:.2f} s')
+    print(
+        f"  the bench's start-up against it: 6 nodes {rows[0][2] / floor6:.2f}x, "
+        f'6 + recorder {rows[2][2] / floor7:.2f}x (target <= 1.2)'
+    )
     print(f'\nrecording adds {100 * (recorded / plain - 1):.0f} % to the run')
     print(f'an idle reader (subscribes to the frame topics, takes nothing) adds {100 * (idle / plain - 1):.0f} %')
     spread = f'{min(commands):.2f}-{max(commands):.2f}'
