@@ -106,8 +106,10 @@ def _bare_rclpy(n: int, domain: int) -> float:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     started = time.monotonic()
     procs = [subprocess.Popen([sys.executable, '-c', _BARE_NODE, f'bare_{k}'], env=env) for k in range(n)]
-    for proc in procs:
-        proc.wait(timeout=60)
+    codes = [proc.wait(timeout=60) for proc in procs]
+    if any(codes):  # a process that failed early would make the floor look low
+        msg = f'a bare rclpy process failed: exit codes {codes}'
+        raise RuntimeError(msg)
     return time.monotonic() - started
 
 

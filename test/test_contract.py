@@ -144,7 +144,14 @@ def test_every_node_publishes_and_reads_what_the_contract_says(ros_env: dict[str
         live={'host': '127.0.0.1', 'port': port},
     )
     done: list[object] = []
-    thread = threading.Thread(target=lambda: done.append(runner.run()), daemon=True)
+
+    def run() -> None:
+        try:
+            done.append(runner.run())
+        except BaseException as exc:  # the test names it, not a 'did not end'
+            done.append(exc)
+
+    thread = threading.Thread(target=run, daemon=True)
     thread.start()
     names = sorted({*PIPELINES['road'], 'recorder', 'live_view'})
     expected = {
@@ -159,6 +166,8 @@ def test_every_node_publishes_and_reads_what_the_contract_says(ros_env: dict[str
     finally:
         thread.join(120)
     assert done, 'the run did not end'
+    if isinstance(done[0], BaseException):
+        raise done[0]
     for name in names:
         assert graph.get(name, (None,))[0] == expected[name][0], f'{name} publishes'
         assert graph.get(name, (None, None))[1] == expected[name][1], f'{name} reads'

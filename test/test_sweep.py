@@ -7,6 +7,7 @@ venv's own ``dask`` command) and stop them, by PID, when they end.
 from __future__ import annotations
 
 import json
+import os
 import random
 import signal
 import subprocess
@@ -200,7 +201,13 @@ def test_an_axis_draws_the_same_whatever_other_axes_the_study_has(tmp_path: Path
             'random: {samples: 40, axes: {stack.capacitance_f: {distribution: normal, mean: 3.2e-6, std: 3e-6}}}',
             'capacitance_f must be > 0',
         ),
-        ('grid: {stack_params: [missing.yaml]}', 'missing.yaml: cannot read the stack parameters'),
+        ('grid: {stack_params: [missing.yaml]}', 'missing.yaml: cannot read'),
+        (
+            'seed: -1\nrandom: {samples: 2, axes: {gamma: {distribution: uniform, low: 0.1, high: 0.5}}}',
+            'seed must be >= 0',
+        ),
+        ('fixed: {profile: nowhere.csv, duration_s: 1.0}', 'nowhere.csv: cannot read it'),
+        ('grid: {sample_rate_hz: [0.0]}', 'sample_rate_hz must be > 0'),
     ],
 )
 def test_a_bad_study_is_one_line_naming_the_problem_before_any_run(tmp_path: Path, text: str, expected: str) -> None:
@@ -310,7 +317,8 @@ def _start_sweep(tmp_path: Path, cells: int, duration_s: float, out: Path, *args
     seeds = ', '.join(str(s) for s in range(1, cells + 1))
     study = _study(tmp_path, f'scenario: road\nfixed: {{duration_s: {duration_s}}}\ngrid: {{seed: [{seeds}]}}\n')
     command = [*CLI, 'sweep', str(study), '--out', str(out), '--batch-size', '1', *args]
-    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # a session of its own, as a shell job: a Ctrl-C goes to its whole process group
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
 def _wait_for_parts(out: Path, n: int, driver: subprocess.Popen[str]) -> None:
@@ -361,7 +369,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_leaves_no_worker(tmp_path: Path) -> 
         _wait_for_parts(out, 2, driver)
         children = psutil.Process(driver.pid).children(recursive=True)
         assert len(children) >= 2  # the local cluster's processes
-        driver.send_signal(signal.SIGINT)
+        os.killpg(driver.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the client and its cluster
         _, stderr = driver.communicate(timeout=60)
     finally:
         _stop([driver])  # type: ignore[list-item]
@@ -450,6 +458,20 @@ def test_resume_goes_on_with_the_same_study_only(tmp_path: Path) -> None:
     ResultStore(tmp_path / 'rows').prepare(grown, resume=True)  # the grid may grow
     with pytest.raises(InputFileError, match='holds the rows of another study'):
         ResultStore(tmp_path / 'rows').prepare(other, resume=True)
+    longer = parse_study(
+        {'name': 's', 'scenario': 'road', 'fixed': {'duration_s': 30.0}, 'grid': {'seed': [1, 2]}}, tmp_path
+    )
+    with pytest.raises(InputFileError, match='other fixed settings'):
+        ResultStore(tmp_path / 'rows').prepare(longer, resume=True)
+    profile = tmp_path / 'road.csv'
+    profile.write_text('time_s,road_height_m\n0,0\n1,0.001\n')
+    with_file = {'name': 'f', 'scenario': 'road', 'fixed': {'road_profile': 'road.csv'}, 'grid': {'seed': [1]}}
+    store = ResultStore(tmp_path / 'rows_f')
+    store.prepare(parse_study(with_file, tmp_path), resume=False)
+    store.write([{'cell_key': 'k', 'cell_index': 0}])
+    profile.write_text('time_s,road_height_m\n0,0\n1,0.002\n')  # the same name, another road
+    with pytest.raises(InputFileError, match='or files'):
+        ResultStore(tmp_path / 'rows_f').prepare(parse_study(with_file, tmp_path), resume=True)
 
 
 def test_a_sweep_that_cannot_start_leaves_no_folder_and_one_line(tmp_path: Path) -> None:

@@ -80,6 +80,9 @@ class RunConfig:
         if self.duration_s is not None and not (math.isfinite(self.duration_s) and self.duration_s > 0):
             msg = f'duration_s must be > 0, got {self.duration_s!r}'
             raise ParameterError(msg)
+        if not (math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0.0):
+            msg = f'sample_rate_hz must be > 0, got {self.sample_rate_hz!r}'
+            raise ParameterError(msg)
         if not (math.isfinite(self.load_kohm) and self.load_kohm > 0.0):
             msg = f'load_kohm must be > 0, got {self.load_kohm!r}'
             raise ParameterError(msg)
@@ -259,7 +262,8 @@ def memory_available_bytes() -> int | None:
 
 def check_fits_in_memory(config: RunConfig) -> None:
     """A one-line `ParameterError` if the run's signals cannot fit in this machine's free memory."""
-    samples = round(config.resolved_duration_s() * config.sample_rate_hz) + 1
+    span = config.resolved_duration_s() * config.sample_rate_hz
+    samples = round(span) + 1 if math.isfinite(span) else math.inf
     needed = samples * SIGNAL_BYTES_PER_SAMPLE
     available = memory_available_bytes()
     if available is not None and needed > available:

@@ -40,7 +40,7 @@ from ..core.errors import ParameterError
 from ..core.params import TransducerParams
 from ..csvio import InputFileError
 from ..jsonio import json_safe
-from .scenario import RunConfig, check_fits_in_memory
+from .scenario import RunConfig
 from .stack_params import read_stack_params, read_yaml
 
 __all__ = [
@@ -55,6 +55,7 @@ __all__ = [
     'StudyPart',
     'cell_inputs',
     'expand',
+    'file_digests',
     'input_columns',
     'load_study',
     'parse_study',
@@ -179,11 +180,13 @@ class Study:
         return sum(part.cells for part in self.parts)
 
     def identity(self) -> dict[str, Any]:
-        """What a study's stored rows belong to: all of `describe` but the grid's values, which
-        ``--resume`` may extend (the summary takes the rows of the grid it is given)."""
+        """What a study's stored rows belong to: all of `describe` (the fixed settings, axes,
+        draws, outputs) but the grid's values, which ``--resume`` may extend (the summary takes
+        the rows of the grid it is given), and the contents of the files it names."""
         described = self.describe()
         for part in described['parts']:
             part['grid'] = list(part['grid'])
+        described['files'] = file_digests(self)
         return described
 
     def describe(self) -> dict[str, Any]:
@@ -196,6 +199,7 @@ class Study:
                 {
                     'name': part.name,
                     'scenario': part.scenario,
+                    'fixed': dict(part.fixed),
                     'grid': {axis: list(values) for axis, values in part.grid.items()},
                     'random': [
                         {'name': a.name, 'distribution': a.distribution, 'parameters': list(a.parameters)}
@@ -232,6 +236,9 @@ def parse_study(document: Any, base_dir: Path, where: str = 'study', default_nam
     top = _mapping(document, where, 'the study')
     _known_keys(top, ('name', 'seed', 'outputs', 'parts', 'scenario', 'fixed', 'grid', 'random'), where, 'study')
     seed = _integer(top.get('seed', 0), where, 'seed')
+    if seed < 0:
+        msg = f'{where}: seed must be >= 0 (it seeds the draws), got {seed}'
+        raise ParameterError(msg)
     outputs = _outputs(top.get('outputs'), where)
     if 'parts' in top:
         if any(k in top for k in ('scenario', 'fixed', 'grid', 'random')):
@@ -257,6 +264,7 @@ def expand(study: Study) -> list[Cell]:
     checked; the first impossible one is a one-line `ParameterError` naming its axis values."""
     cells: list[Cell] = []
     files: dict[Path, str] = {}
+    stacks: dict[str, TransducerParams] = {}  # each stack file read once, however many cells use it
     for part in study.parts:
         draws = {axis.name: axis.draw(study.seed, part.samples) for axis in part.random}
         samples: list[int | None] = list(range(part.samples)) if part.random else [None]
@@ -266,8 +274,8 @@ def expand(study: Study) -> list[Cell]:
                 values = dict(zip(names, combination, strict=True))
                 if sample is not None:
                     values.update({name: draw[sample] for name, draw in draws.items()})
-                config, used_files = _config(study, part, values)
-                key = _cell_key(part.name, sample, config, [_file_digest(p, files) for p in used_files])
+                config, used_files = _config(study, part, values, stacks)
+                key = _cell_key(part.name, sample, config, [_file_digest(study, p, files) for p in used_files])
                 cells.append(Cell(len(cells), part.name, values, sample, config, key))
     seen: dict[str, Cell] = {}
     for cell in cells:
@@ -480,7 +488,9 @@ def _integer(value: Any, where: str, what: str) -> int:
 # --- cells ---------------------------------------------------------------------------------
 
 
-def _config(study: Study, part: StudyPart, values: Mapping[str, Any]) -> tuple[RunConfig, list[Path]]:
+def _config(
+    study: Study, part: StudyPart, values: Mapping[str, Any], stacks: dict[str, TransducerParams]
+) -> tuple[RunConfig, list[Path]]:
     """The cell's `RunConfig` and the files it reads; an impossible cell names its values."""
     settings = {**part.fixed, **values}
     here = ('cell ' + ', '.join(f'{k}={v!r}' for k, v in values.items())) if values else 'fixed'
@@ -492,12 +502,13 @@ def _config(study: Study, part: StudyPart, values: Mapping[str, Any]) -> tuple[R
     try:
         stack_file = settings.pop('stack_params', None)
         stack_values = {k.removeprefix('stack.'): settings.pop(k) for k in list(settings) if k.startswith('stack.')}
-        stack = read_stack_params(stack_file) if stack_file is not None else None
+        stack = None
+        if stack_file is not None:
+            stack = stacks.get(stack_file) or stacks.setdefault(stack_file, read_stack_params(stack_file))
         if stack_values:
             stack = dataclasses.replace(stack or TransducerParams(), **stack_values)
         config = RunConfig(scenario=part.scenario, stack=stack, **settings)
         config.node_overrides()  # the road class, the excitation, the profile files: checked as a run would
-        check_fits_in_memory(config)  # (here; a remote worker checks its own memory again)
     except (ParameterError, InputFileError) as exc:
         where = study.source if part.name == 'main' else f'{study.source}: part {part.name}'
         msg = f'{where}: {here}: {exc}'
@@ -505,10 +516,25 @@ def _config(study: Study, part: StudyPart, values: Mapping[str, Any]) -> tuple[R
     return config, files
 
 
-def _file_digest(path: Path, seen: dict[Path, str]) -> str:
+def _file_digest(study: Study, path: Path, seen: dict[Path, str]) -> str:
     if path not in seen:
-        seen[path] = hashlib.sha256(path.read_bytes()).hexdigest()
+        try:
+            seen[path] = hashlib.sha256(path.read_bytes()).hexdigest()
+        except OSError as exc:
+            msg = f'{study.source}: {path}: cannot read it ({exc.strerror or exc})'
+            raise InputFileError(msg) from None
     return seen[path]
+
+
+def file_digests(study: Study) -> dict[str, str]:
+    """The files a study names (profiles, stack files) and a hash of each one's contents."""
+    seen: dict[Path, str] = {}
+    for part in study.parts:
+        for axis in _FILE_AXES:
+            for value in (part.fixed.get(axis), *part.grid.get(axis, ())):
+                if value is not None:
+                    _file_digest(study, (study.base_dir / value).resolve(), seen)
+    return {str(path): digest for path, digest in seen.items()}
 
 
 def _cell_key(part: str, sample: int | None, config: RunConfig, file_digests: list[str]) -> str:

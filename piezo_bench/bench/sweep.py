@@ -35,7 +35,17 @@ from .. import __version__
 from ..core.errors import ParameterError
 from ..csvio import InputFileError
 from ..jsonio import json_safe
-from .study import FIGURES, INTEGER_FIGURES, Cell, Study, cell_inputs, expand, input_columns, report_figures
+from .study import (
+    FIGURES,
+    INTEGER_FIGURES,
+    Cell,
+    Study,
+    cell_inputs,
+    expand,
+    file_digests,
+    input_columns,
+    report_figures,
+)
 
 if TYPE_CHECKING:
     import pyarrow as pa
@@ -82,16 +92,23 @@ class ResultStore:
             raise InputFileError(msg)
         if self.parts() and (self.out / STUDY_FILE).exists():
             stored = self.study()
-            stored.pop('version', None)
+            version = stored.pop('version', None)
+            if version != __version__:
+                msg = (
+                    f'{self.out}: its rows were made by piezo_bench {version}, this is {__version__}: '
+                    'their results may differ; give a new --out'
+                )
+                raise InputFileError(msg)
             if _identity(stored) != json_safe(study.identity()):
                 msg = (
-                    f'{self.out}: holds the rows of another study ({stored.get("name")!r}, or other axes, draws '
-                    'or outputs); --resume goes on with the same study (its grid may grow): give a new --out'
+                    f'{self.out}: holds the rows of another study ({stored.get("name")!r}, or other fixed '
+                    'settings, axes, draws, outputs or files); --resume goes on with the same study (its grid '
+                    'may grow): give a new --out'
                 )
                 raise InputFileError(msg)
         try:
             self.out.mkdir(parents=True, exist_ok=True)
-            description = {**study.describe(), 'version': __version__}
+            description = {**study.describe(), 'files': file_digests(study), 'version': __version__}
             self._atomic_write(self.out / STUDY_FILE, json.dumps(json_safe(description), indent=2).encode())
         except OSError as exc:
             msg = f'{self.out}: cannot write the study folder ({exc.strerror or exc})'
@@ -123,7 +140,7 @@ class ResultStore:
         with _interrupt_deferred():  # a Ctrl-C now stops the sweep after this batch is stored
             pq.write_table(_table(fresh, outputs), temporary)
             os.replace(temporary, path)
-        keys.update(row['cell_key'] for row in fresh)
+            keys.update(row['cell_key'] for row in fresh)  # before the deferred interrupt is raised
         return len(fresh)
 
     def read(self) -> pa.Table:
@@ -160,6 +177,11 @@ class ResultStore:
         temporary = path.with_name('.' + path.name + '.tmp')
         temporary.write_bytes(data)
         os.replace(temporary, path)
+
+
+@contextmanager
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
 
 @contextmanager
@@ -302,15 +324,23 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Client]:
     import dask
 
     n = workers or os.cpu_count() or 1
-    with dask.config.set({_TRIM: None}):  # see MALLOC_TRIM above
-        cluster = LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            host='127.0.0.1',
-            dashboard_address=None,
-            silence_logs=logging.CRITICAL,  # a cell's error is the study's to report
-        )
+    # The local cluster's processes ignore SIGINT: a terminal's Ctrl-C goes to the whole
+    # process group, and workers that died of it would leave the batches in progress
+    # unfinished; the client stops them itself (an ignored signal stays ignored in a child).
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
+    try:
+        with dask.config.set({_TRIM: None}):  # see MALLOC_TRIM above
+            cluster = LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                host='127.0.0.1',
+                dashboard_address=None,
+                silence_logs=logging.CRITICAL,  # a cell's error is the study's to report
+            )
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     try:
         with Client(cluster) as client:
             yield client
@@ -393,7 +423,10 @@ def _run_on_cluster(
         futures = [client.submit(run_cells, batch, study.outputs, pure=False) for batch in batches]
         ready = time.perf_counter()  # the rate the progress shows: of the cluster at work
 
+        stored: set[str] = set()
+
         def store_batch(future: Any) -> None:
+            stored.add(future.key)  # first: an interrupt raised at the end of the write stores it once
             try:
                 rows, failures = future.result()
             except Exception as exc:  # a worker lost too often (KilledWorker), an engine crash
@@ -404,12 +437,19 @@ def _run_on_cluster(
             if progress is not None:
                 progress(outcome.computed + len(outcome.failed), len(todo), time.perf_counter() - ready)
 
-        stored: set[str] = set()
+        def store_finished() -> None:
+            """Store every batch that has finished and is not stored yet (before the sweep ends on an error)."""
+            for future in futures:
+                if future.key not in stored and future.status == 'finished':
+                    store_batch(future)
+
         try:
             try:
                 for future in as_completed(futures):
                     store_batch(future)
-                    stored.add(future.key)
+            except SweepError:
+                store_finished()  # what finished elsewhere stays
+                raise
             except KeyboardInterrupt:
                 # the first Ctrl-C: start nothing new, store what is running or finished
                 running = {key for keys in client.processing().values() for key in keys}
@@ -418,7 +458,7 @@ def _run_on_cluster(
                 if notice is not None and left:
                     notice(f'stopping: storing the {len(left)} batches in progress (Ctrl-C again to drop them)')
                 for future in as_completed(left):
-                    if future.status == 'finished':
+                    if future.status == 'finished' and future.key not in stored:
                         store_batch(future)
                 raise
         finally:

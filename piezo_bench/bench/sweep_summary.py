@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import ParameterError
+from ..csvio import InputFileError
 from .sweep import ResultStore
 
 __all__ = ['DEFAULT_FIGURES', 'SUMMARY_FOLDER', 'GroupStats', 'group_stats', 'summarize']
@@ -60,7 +61,7 @@ def group_stats(
 def summarize(
     out: Path, figures: Sequence[str] | None = None, heatmap: Sequence[str] | None = None, plots: bool = True
 ) -> tuple[str, list[Path]]:
-    """The summary tables of the study stored in ``out``, and the plots written to ``out/summary``."""
+    """The summary tables of the study stored in ``out``, and the plots written to ``out/_summary``."""
     store = ResultStore(out)
     study = store.study()
     table = store.read()
@@ -147,11 +148,18 @@ def _plots(
     from .plotting import pyplot, save
 
     plt = pyplot()
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        msg = f'{folder}: cannot make the plots folder ({exc.strerror or exc})'
+        raise InputFileError(msg) from None
     varied = [a for a in axes if len(part['grid'][a]) > 1]
     files = []
     pair = list(heatmap) if heatmap else varied[:2]
     if heatmap:
+        if len(pair) != 2:
+            msg = f'--heatmap takes two grid axes, X,Y; got {",".join(pair) or "none"}'
+            raise ParameterError(msg)
         for axis in pair:
             if axis not in part['grid']:
                 msg = f'--heatmap: {axis!r} is not a grid axis of part {part["name"]} ({", ".join(part["grid"])})'
