@@ -56,6 +56,7 @@ __all__ = [
     'cell_inputs',
     'expand',
     'file_digests',
+    'identity_of',
     'input_columns',
     'load_study',
     'parse_study',
@@ -179,18 +180,15 @@ class Study:
     def cells(self) -> int:
         return sum(part.cells for part in self.parts)
 
-    def identity(self) -> dict[str, Any]:
-        """What a study's stored rows belong to: all of `describe` (the fixed settings, axes,
-        draws, outputs) but the grid's values, which ``--resume`` may extend (the summary takes
-        the rows of the grid it is given), and the contents of the files it names."""
-        described = self.describe()
-        for part in described['parts']:
-            part['grid'] = list(part['grid'])
-        described['files'] = file_digests(self)
+    def describe(self, with_files: bool = False) -> dict[str, Any]:
+        """What the summary needs of the study: its parts and their axes (stored beside the
+        rows); ``with_files``: and a hash of each file it names (`file_digests`)."""
+        described = self._describe()
+        if with_files:
+            described['files'] = file_digests(self)
         return described
 
-    def describe(self) -> dict[str, Any]:
-        """What the summary needs of the study: its parts and their axes (stored beside the rows)."""
+    def _describe(self) -> dict[str, Any]:
         return {
             'name': self.name,
             'seed': self.seed,
@@ -524,6 +522,15 @@ def _file_digest(study: Study, path: Path, seen: dict[Path, str]) -> str:
             msg = f'{study.source}: {path}: cannot read it ({exc.strerror or exc})'
             raise InputFileError(msg) from None
     return seen[path]
+
+
+def identity_of(described: Mapping[str, Any]) -> dict[str, Any]:
+    """What a study's stored rows belong to, from its description (`Study.describe` with its
+    files, as JSON): all of it but the version and the grid's values, which ``--resume`` may
+    extend (the summary takes the rows of the grid it is given)."""
+    identity = {k: v for k, v in json_safe(dict(described)).items() if k != 'version'}
+    identity['parts'] = [{**part, 'grid': list(part.get('grid', {}))} for part in identity.get('parts', [])]
+    return identity
 
 
 def file_digests(study: Study) -> dict[str, str]:

@@ -42,7 +42,7 @@ from .study import (
     Study,
     cell_inputs,
     expand,
-    file_digests,
+    identity_of,
     input_columns,
     report_figures,
 )
@@ -90,16 +90,17 @@ class ResultStore:
         if self.parts() and not resume:
             msg = f'{self.out}: holds the rows of a study already; give --resume to go on with it, or a new --out'
             raise InputFileError(msg)
+        description = {**study.describe(with_files=True), 'version': __version__}
         if self.parts() and (self.out / STUDY_FILE).exists():
             stored = self.study()
-            version = stored.pop('version', None)
+            version = stored.get('version')
             if version != __version__:
                 msg = (
                     f'{self.out}: its rows were made by piezo_bench {version}, this is {__version__}: '
                     'their results may differ; give a new --out'
                 )
                 raise InputFileError(msg)
-            if _identity(stored) != json_safe(study.identity()):
+            if identity_of(stored) != identity_of(description):
                 msg = (
                     f'{self.out}: holds the rows of another study ({stored.get("name")!r}, or other fixed '
                     'settings, axes, draws, outputs or files); --resume goes on with the same study (its grid '
@@ -108,7 +109,6 @@ class ResultStore:
                 raise InputFileError(msg)
         try:
             self.out.mkdir(parents=True, exist_ok=True)
-            description = {**study.describe(), 'files': file_digests(study), 'version': __version__}
             self._atomic_write(self.out / STUDY_FILE, json.dumps(json_safe(description), indent=2).encode())
         except OSError as exc:
             msg = f'{self.out}: cannot write the study folder ({exc.strerror or exc})'
@@ -201,12 +201,6 @@ def _interrupt_deferred() -> Iterator[None]:
             signal.signal(sig, handler)
     if caught:
         raise KeyboardInterrupt
-
-
-def _identity(described: dict[str, Any]) -> dict[str, Any]:
-    for part in described.get('parts', []):
-        part['grid'] = list(part.get('grid', {}))
-    return described
 
 
 def row_schema(outputs: tuple[str, ...] | None = None) -> pa.Schema:
