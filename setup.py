@@ -18,6 +18,7 @@ NODES = [
     'recorder',
     'player',
     'live_view',
+    'composed',  # several of the above as components of one process
 ]
 
 setup(

@@ -14,6 +14,11 @@ at once, against the bench's start-up of 6 nodes (6 and the recorder).
 A third case runs the plain bench beside an idle reader: one more process that subscribes
 to the eight frame topics with the recorder's QoS and never takes a message. What it adds
 is what any recorder costs the publishers before it does any work of its own.
+
+The composed bench (``--engine composed``: the same nodes as components of one process)
+runs plain and recorded too. Its start-up floor is one process that does what every bench
+process must: import rclpy, create one node, exit, and load the kernels (import the module
+that holds them and load each from numba's cache, `compile_kernels`).
 """
 
 from __future__ import annotations
@@ -36,11 +41,18 @@ from piezo_bench.bench.scenario import RunConfig
 from piezo_bench.core import RoadParams, simulate_road, simulate_road_split
 
 
-def _node_run(config: RunConfig, bag: Path | None, domain: int, cpu: dict[str, list[float]]) -> tuple[float, ...]:
-    """One run: (run, start-up, runner total) wall times; each node's CPU per frame into ``cpu``."""
+def _node_run(
+    config: RunConfig, bag: Path | None, domain: int, cpu: dict[str, list[float]], *, composed: bool = False
+) -> tuple[float, ...]:
+    """One run: (run, start-up, runner total) wall times; each process's CPU per frame into ``cpu``."""
     started = time.monotonic()
     outcome = BenchRunner(
-        config.scenario, config.node_overrides(), bag=bag, domain_id=domain, total_frames=config.total_frames()
+        config.scenario,
+        config.node_overrides(),
+        bag=bag,
+        domain_id=domain,
+        total_frames=config.total_frames(),
+        composed=composed,
     ).run()
     for warning in outcome.warnings:  # a node's teardown watchdog adds its 2 s to this run
         print(f'warning: {warning}', file=sys.stderr)
@@ -100,12 +112,15 @@ _BARE_NODE = (
 )
 
 
-def _bare_rclpy(n: int, domain: int) -> float:
+_BARE_NODE_AND_KERNELS = _BARE_NODE + '; from piezo_bench.core.stepping import compile_kernels; compile_kernels()'
+
+
+def _bare_rclpy(n: int, domain: int, program: str = _BARE_NODE) -> float:
     """The start-up floor: ``n`` bare rclpy processes (import, one node, exit) started at once,
     with this interpreter and the bench's environment, until the last one has exited."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     started = time.monotonic()
-    procs = [subprocess.Popen([sys.executable, '-c', _BARE_NODE, f'bare_{k}'], env=env) for k in range(n)]
+    procs = [subprocess.Popen([sys.executable, '-c', program, f'bare_{k}'], env=env) for k in range(n)]
     codes = [proc.wait(timeout=60) for proc in procs]
     if any(codes):  # a process that failed early would make the floor look low
         msg = f'a bare rclpy process failed: exit codes {codes}'
@@ -138,20 +153,24 @@ def main() -> None:
         ('plain', 'node bench, 6 nodes'),
         ('idle', 'node bench, 6 nodes + an idle reader'),
         ('recorded', 'node bench, 6 nodes + recorder'),
+        ('composed', 'composed bench, 6 nodes'),
+        ('composed_recorded', 'composed bench, 6 nodes + recorder'),
     )
     runs: dict[str, list[tuple[float, ...]]] = {key: [] for key, _ in cases}
     cpu: dict[str, dict[str, list[float]]] = {key: {} for key, _ in cases}
     commands = []
     floors: dict[int, list[float]] = {6: [], 7: []}
-    for i in range(args.repeats):  # interleaved: plain, idle reader, recorded, the CLI command, the floors
+    composed_floor: list[float] = []
+    for i in range(args.repeats):  # interleaved: every case, the CLI command, the floors
         for n in floors:
             floors[n].append(_bare_rclpy(n, 149))
+        composed_floor.append(_bare_rclpy(1, 149, _BARE_NODE_AND_KERNELS))
         for j, (key, _) in enumerate(cases):
-            domain = 150 + 4 * i + j
-            bag = work / f'bag_{i}' if key == 'recorded' else None
+            domain = 150 + 6 * i + j
+            bag = work / f'bag_{key}_{i}' if key.endswith('recorded') else None
             with _idle_reader(domain) if key == 'idle' else contextlib.nullcontext():
-                runs[key].append(_node_run(config, bag, domain, cpu[key]))
-        commands.append(_cli_run(duration, work / f'cli_{i}', 150 + 4 * i + 3))
+                runs[key].append(_node_run(config, bag, domain, cpu[key], composed=key.startswith('composed')))
+        commands.append(_cli_run(duration, work / f'cli_{i}', 150 + 6 * i + 5))
     for key, label in cases:
         run_wall, startup, total = (statistics.median(x) for x in zip(*runs[key], strict=True))
         rows.append((label, run_wall, startup, total))
@@ -179,6 +198,12 @@ def main() -> None:
     print(
         f"  the bench's start-up against it: 6 nodes {rows[0][2] / floor6:.2f}x, "
         f'6 + recorder {rows[2][2] / floor7:.2f}x (target <= 1.2)'
+    )
+    floor1 = statistics.median(composed_floor)
+    print(f'composed start-up floor: one bare rclpy process that loads the kernels {floor1:.2f} s')
+    print(
+        f"  the composed bench's start-up against it: 6 nodes {rows[3][2] / floor1:.2f}x, "
+        f'6 + recorder {rows[4][2] / floor1:.2f}x (target <= 2)'
     )
     print(f'\nrecording adds {100 * (recorded / plain - 1):.0f} % to the run')
     print(f'an idle reader (subscribes to the frame topics, takes nothing) adds {100 * (idle / plain - 1):.0f} %')

@@ -168,7 +168,7 @@ def test_bad_input_is_named(ros_env: dict[str, str], tmp_path: Path) -> None:
     line = _one_line_error(_cli('export', str(tmp_path / 'empty'), '--foxglove', str(tmp_path / 'x.mcap'), env=ros_env))
     assert line.startswith(f'piezo-bench: error: {tmp_path / "empty"}: records no frames of the bench'), line
     line = _one_line_error(_cli('run', 'road', '--engine', 'inprocess', '--live', env=ros_env))
-    assert line == 'piezo-bench: error: --live is a node of the node bench: it needs --engine nodes'
+    assert line == 'piezo-bench: error: --live is a node of the node bench: it needs --engine nodes or composed'
 
 
 def test_the_shipped_layout_plots_channels_the_live_view_serves() -> None:

@@ -28,7 +28,9 @@ from .tables import format_report
 
 __all__ = ['build_parser', 'main', 'node_run_report']
 
-ENGINES = ('nodes', 'inprocess')
+#: nodes: one process per node (the default, what `ros2 run` does); inprocess: the models
+#: called in this process, no ROS; composed: the same nodes as components of one process.
+ENGINES = ('nodes', 'inprocess', 'composed')
 
 
 def _add_common_run_options(parser: argparse.ArgumentParser) -> None:
@@ -135,6 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument('--log-dir', type=Path, default=None, help='node logs (default: a temporary folder)')
     replay.add_argument('--profile-dir', type=Path, default=None, help='every node writes a cProfile of its run here')
     replay.add_argument('--external', type=_names, default=(), help='NAME[,NAME...]: your own nodes stand in')
+    replay.add_argument('--engine', choices=ENGINES[::2], default=ENGINES[0], help='how to run the nodes')
     _add_live_options(replay)
     ident = sub.add_parser('identify', help="fit the stack's parameters to UTM runs (eq. 17)")
     ident.add_argument('bags', type=Path, nargs='+', help='bags with /stack/force and /daq/measured')
@@ -218,10 +221,11 @@ def _command_replay(args: argparse.Namespace) -> int:
         live=_live(args),
         frame_size=frames[topic][0].n_samples,
         sample_rate_hz=1.0 / frames[topic][0].period_s,
+        composed=args.engine == 'composed',
     )
     outcome = _run_with_externals(runner)
     _print_warnings(outcome.warnings)
-    report = report_dict(config, 'nodes (replay)', outcome.report, outcome.run_wall_s)
+    report = report_dict(config, f'{args.engine} (replay)', outcome.report, outcome.run_wall_s)
     print(f'replay of {args.bag} ({topic})')
     print(format_report(report))
     if args.report_json is not None:
@@ -480,15 +484,18 @@ def _run_nodes(config: RunConfig, args: argparse.Namespace) -> dict[str, object]
         live=_live(args),
         frame_size=config.frame_size,
         sample_rate_hz=config.sample_rate_hz,
+        composed=args.engine == 'composed',
     )
     outcome = _run_with_externals(runner)
     _print_warnings(outcome.warnings)
-    return node_run_report(config, outcome, args.bag)
+    return node_run_report(config, outcome, args.bag, args.engine)
 
 
-def node_run_report(config: RunConfig, outcome: RunOutcome, bag: Path | None) -> dict[str, object]:
-    """The report of a node-bench run, as ``--report-json`` writes it."""
-    report = report_dict(config, 'nodes', outcome.report, outcome.run_wall_s)
+def node_run_report(
+    config: RunConfig, outcome: RunOutcome, bag: Path | None, engine: str = 'nodes'
+) -> dict[str, object]:
+    """The report of a node-bench run (``engine`` nodes or composed), as ``--report-json`` writes it."""
+    report = report_dict(config, engine, outcome.report, outcome.run_wall_s)
     report['startup_s'] = outcome.startup_s
     report['command_wall_time_s'] = outcome.total_wall_s
     report['harvested_J'] = outcome.report.get('harvested_J')
@@ -503,7 +510,8 @@ def _command_run(args: argparse.Namespace) -> int:
     _refuse_existing_bag(args.bag)
     if args.engine == 'inprocess':
         if args.external or args.live:
-            msg = f'--{"external" if args.external else "live"} is a node of the node bench: it needs --engine nodes'
+            option = 'external' if args.external else 'live'
+            msg = f'--{option} is a node of the node bench: it needs --engine nodes or composed'
             raise ParameterError(msg)
         result, report = run_inprocess(config)
         if args.bag is not None:

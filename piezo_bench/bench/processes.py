@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ['NodeProcess', 'node_command', 'param_text']
+__all__ = ['NodeProcess', 'composed_command', 'node_command', 'param_text', 'write_parameters_file']
 
 
 def param_text(value: Any) -> str:
@@ -43,16 +43,56 @@ def node_command(
     return cmd
 
 
+def composed_command(names: list[str], params_files: list[Path]) -> list[str]:
+    """How the composed process hosting the nodes ``names`` starts (`piezo_bench.nodes.composed`).
+    The parameters files come in order, later ones overriding; a ``-p`` would reach every node."""
+    cmd = [sys.executable, '-m', 'piezo_bench.nodes.composed', *names, '--ros-args']
+    for path in params_files:
+        cmd += ['--params-file', str(path)]
+    return cmd
+
+
+def write_parameters_file(path: Path, parameters: dict[str, dict[str, Any]]) -> Path:
+    """A ROS 2 parameters file with one section per node: ``{node: {name: value}}``, dotted
+    names nested as the file's layout has them (``road.seed`` under ``road:``)."""
+    import yaml
+
+    def nested(flat: dict[str, Any]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in flat.items():
+            *parents, leaf = key.split('.')
+            level = out
+            for part in parents:
+                level = level.setdefault(part, {})
+            level[leaf] = list(value) if isinstance(value, tuple) else value
+        return out
+
+    sections = {node: {'ros__parameters': nested(flat)} for node, flat in parameters.items()}
+    path.write_text(yaml.safe_dump(sections, sort_keys=False), encoding='utf-8')
+    return path
+
+
 @dataclass
 class NodeProcess:
-    """One started node: its process and its log file."""
+    """One started node (or the composed process of several): its process and its log file."""
 
     name: str
     command: list[str]
     log_path: Path
+    hosts: tuple[str, ...] = ()  # the nodes this process runs: (name,) unless given
     process: subprocess.Popen[bytes] | None = None
     _log: IO[bytes] | None = field(default=None, repr=False)
     _interrupted: bool = field(default=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.hosts = self.hosts or (self.name,)
+
+    @property
+    def label(self) -> str:
+        """How messages name it: ``node NAME``, or the composed process with its nodes."""
+        if self.hosts == (self.name,):
+            return f'node {self.name}'
+        return f'the {self.name} process (nodes {", ".join(self.hosts)})'
 
     def start(self, env: dict[str, str]) -> None:
         self._log = self.log_path.open('wb')

@@ -28,7 +28,7 @@ from ..contract import TOPICS, frame_topics_of
 from ..foxglove_view import CIRCUIT_TOPICS, DEFAULT_TOPICS
 from ..frames import CREDIT_WINDOW_FRAMES
 from ..share import config_dir, share_file
-from .processes import NodeProcess, node_command, param_text
+from .processes import NodeProcess, composed_command, node_command, param_text, write_parameters_file
 
 if TYPE_CHECKING:  # rclpy loads when a run starts, not with the CLI
     from .graph import BenchGraph
@@ -86,6 +86,7 @@ class BenchRunner:
         live: dict[str, Any] | None = None,
         frame_size: int = 100,
         sample_rate_hz: float = 1000.0,
+        composed: bool = False,
     ) -> None:
         if scenario not in PIPELINES:
             msg = f'unknown scenario {scenario!r}'
@@ -117,6 +118,9 @@ class BenchRunner:
         self.live = live  # the live_view node's parameters (host, port, ...), None: no live view
         self.frame_size = frame_size  # with sample_rate_hz and total_frames: what an outside node's frames must be
         self.sample_rate_hz = sample_rate_hz
+        # the bench's nodes as components of one process (`piezo_bench.nodes.composed`); the
+        # observers, outside nodes and nodes with programs of their own stay apart
+        self.composed = composed
         # an interface circuit on the leads publishes its topics (the recorder credits them)
         self.with_circuit = overrides.get('harvester', {}).get('circuit', 'resistive') != 'resistive'
         self.nodes: list[NodeProcess] = []
@@ -211,13 +215,25 @@ class BenchRunner:
 
     def _commands(self) -> list[NodeProcess]:
         params_file = share_file('config', f'{self.scenario}.yaml')
+        started = [name for name in self._node_list() if name not in self.external]
+        hosted = [n for n in started if n not in self.programs and n not in OBSERVERS] if self.composed else []
         out = []
-        for name in self._node_list():
-            if name in self.external:
+        if hosted:
+            own = write_parameters_file(
+                self.log_dir / 'composed_parameters.yaml', {name: self._parameters(name) for name in hosted}
+            )
+            command = composed_command(hosted, [params_file, own])
+            out.append(NodeProcess('composed', command, self.log_dir / 'composed.log', tuple(hosted)))
+        for name in started:
+            if name in hosted:
                 continue
             command = node_command(name, params_file, self._parameters(name), self.programs.get(name))
             out.append(NodeProcess(name, command, self.log_dir / f'{name}.log'))
         return out
+
+    def _hosted(self, names: set[str] | None = None) -> list[str]:
+        """Every node the started processes run, in the processes' order (``names``: only those)."""
+        return [h for n in self.nodes for h in n.hosts if names is None or h in names]
 
     # ---------------------------------------------------------------------------------------
     def run(self) -> RunOutcome:
@@ -298,7 +314,7 @@ class BenchRunner:
         # writes before the watchdog was armed: the run stands, the user is told
         hung = [name for name, code in codes.items() if code == -signal.SIGALRM]
         warnings = [
-            f'node {name} hung in its DDS teardown after finishing; its watchdog ended it '
+            f'{self._node(name).label} hung in its DDS teardown after finishing; its watchdog ended it '
             f'(stacks in {self._node(name).log_path})'
             for name in hung
         ]
@@ -312,7 +328,7 @@ class BenchRunner:
         bad = {name: code for name, code in failed.items() if name not in OBSERVERS}
         if bad:
             name, code = next(iter(bad.items()))
-            msg = f'node {name} exited with status {code} at shutdown:\n{self._node(name).log_tail()}'
+            msg = f'{self._node(name).label} exited with status {code} at shutdown:\n{self._node(name).log_tail()}'
             raise BenchError(msg)
         return RunOutcome(
             report=report,
@@ -338,7 +354,7 @@ class BenchRunner:
                 continue
             if code is not None:
                 tail = node.log_tail()
-                msg = f'node {node.name} (pid {node.pid}) exited with status {code}' + (f':\n{tail}' if tail else '')
+                msg = f'{node.label} (pid {node.pid}) exited with status {code}' + (f':\n{tail}' if tail else '')
                 raise BenchError(msg)
 
     def _check_externals(self, monitor: BenchGraph) -> None:
@@ -365,7 +381,7 @@ class BenchRunner:
             raise BenchError(monitor.violation)
 
     def _wait_ready(self, monitor: BenchGraph, started: float) -> None:
-        names = [n.name for n in self.nodes]
+        names = self._hosted()
         while True:
             self._spin_checked(monitor)
             missing_external = {name: monitor.missing_ports(name, *self.external_ports(name)) for name in self.external}
@@ -387,7 +403,7 @@ class BenchRunner:
 
     def _watch(self, monitor: BenchGraph) -> dict[str, Any]:
         # an outside node's progress is its last checked frame; one that sends no frames is not watched
-        watched = {n.name for n in self.nodes if n.name not in OBSERVERS}
+        watched = {name for name in self._hosted() if name not in OBSERVERS}
         watched |= {n for n in self.external if self.external_ports(n)[0]}
         names = [name for name in self._node_list() if name in watched]
         last_change = time.monotonic()

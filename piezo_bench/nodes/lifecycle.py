@@ -16,7 +16,7 @@ import faulthandler
 import os
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
@@ -26,7 +26,7 @@ from rclpy.signals import SignalHandlerOptions
 from .bench_node import BenchNode
 from .parameters import NodeStartupError
 
-__all__ = ['TEARDOWN_TIMEOUT_S', 'run_node']
+__all__ = ['TEARDOWN_TIMEOUT_S', 'run_node', 'run_nodes']
 
 #: Longest the DDS teardown may take before the watchdog ends the process (SIGALRM, exit -14);
 #: a normal one takes 0.1-0.2 s, all nodes at once on two cores.
@@ -34,7 +34,15 @@ TEARDOWN_TIMEOUT_S = 2
 
 
 def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -> int:
-    """main() of a bench node: init, build, spin, and shut down cleanly on SIGINT or SIGTERM.
+    """main() of a bench node: init, build, spin, and shut down cleanly on SIGINT or SIGTERM."""
+    return run_nodes([('', factory)], argv)
+
+
+def run_nodes(factories: Sequence[tuple[str, Callable[..., BenchNode]]], argv: list[str] | None = None) -> int:
+    """Host the nodes ``factories`` build, in this order, on one executor; shut them all down
+    cleanly on SIGINT or SIGTERM, in the same order. Each factory comes with its node's name
+    for a start-up error ('' for the executable's own name). One node is `run_node`; several
+    are the composed bench (`piezo_bench.nodes.composed`).
 
     The executor is spun in ``spin_once`` steps so that the signal handlers run (the
     EventsExecutor's ``spin()`` stays in C++ and never sees a signal).
@@ -50,47 +58,58 @@ def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -
     # recorder that is closing its bag
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, request_stop)
-    node: BenchNode | None = None
+    nodes: list[BenchNode] = []
     code = 0
     profiler = None
     profile_path = ''
     fast_exit = False
     executor: Any = None
+    building = ''
     try:
-        node = factory()
-        fast_exit = node.fast_exit
-        if node.profile_dir:
+        for name, factory in factories:
+            building = name or _executable_name(args)
+            nodes.append(factory())
+        fast_exit = all(node.fast_exit for node in nodes)
+        profile_dir = next((node.profile_dir for node in nodes if node.profile_dir), '')
+        if profile_dir:
             import cProfile
 
-            profile_path = os.path.join(node.profile_dir, f'{node.get_name()}.prof')
+            own = nodes[0].get_name() if len(nodes) == 1 else 'composed'
+            profile_path = os.path.join(profile_dir, f'{own}.prof')
             profiler = cProfile.Profile()
             profiler.enable()
         executor = _executor()
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except NodeStartupError as exc:
-        name = os.path.splitext(os.path.basename(args[0]))[0] if args else 'node'  # the executable's name
-        print(f'{name}: error: {exc}', file=sys.stderr, flush=True)
+        print(f'{building}: error: {exc}', file=sys.stderr, flush=True)
         code = 2
     except SystemExit as exc:
         code = int(exc.code) if isinstance(exc.code, int) else 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
+        failed_close: list[BaseException] = []
+        for node in nodes:  # every node closes what it writes, whatever another one's close did
             try:
                 node.close()
-            finally:
-                code = code or node.exit_code
-                if profiler is not None:  # before the DDS teardown, which its watchdog may end
-                    profiler.disable()
-                    profiler.dump_stats(profile_path)
-                    profiler = None
-                _arm_teardown_watchdog()
-                if executor is not None:
-                    executor.shutdown()
-                node.destroy_node()
+            except BaseException as exc:  # raised once the DDS teardown is done
+                failed_close.append(exc)
+            code = code or node.exit_code
+        if profiler is not None:  # before the DDS teardown, which its watchdog may end
+            profiler.disable()
+            profiler.dump_stats(profile_path)
+            profiler = None
+        if nodes:
+            _arm_teardown_watchdog()
+        if executor is not None:
+            executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        if failed_close:
+            raise failed_close[0]
         rclpy.try_shutdown()
         executor = None
         rclpy.get_default_context().destroy()  # the DDS participant and its shared memory go now
@@ -101,6 +120,10 @@ def run_node(factory: Callable[..., BenchNode], argv: list[str] | None = None) -
         sys.stderr.flush()
         os._exit(code)
     return code
+
+
+def _executable_name(args: list[str]) -> str:
+    return os.path.splitext(os.path.basename(args[0]))[0] if args else 'node'
 
 
 def _arm_teardown_watchdog() -> None:
