@@ -513,7 +513,7 @@ def _command_run(args: argparse.Namespace) -> int:
             option = 'external' if args.external else 'live'
             msg = f'--{option} is a node of the node bench: it needs --engine nodes or composed'
             raise ParameterError(msg)
-        result, report = run_inprocess(config)
+        result, report = run_inprocess(config, keep_signals=args.bag is not None)  # a bag needs them all
         if args.bag is not None:
             from .result_bag import write_result_bag
 

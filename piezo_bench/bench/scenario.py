@@ -27,6 +27,10 @@ __all__ = [
 ]
 
 
+#: The longest run: the node sources' ``duration_s`` range, the same for every engine.
+MAX_DURATION_S = 1e7
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Everything that defines a run. Units as on the command line (km/h, kN, kOhm)."""
@@ -79,6 +83,9 @@ class RunConfig:
             raise ParameterError(msg)
         if self.duration_s is not None and not (math.isfinite(self.duration_s) and self.duration_s > 0):
             msg = f'duration_s must be > 0, got {self.duration_s!r}'
+            raise ParameterError(msg)
+        if self.duration_s is not None and self.duration_s > MAX_DURATION_S:
+            msg = f'duration_s must be at most {MAX_DURATION_S:g} s (116 days), got {self.duration_s!r}'
             raise ParameterError(msg)
         if not (math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0.0):
             msg = f'sample_rate_hz must be > 0, got {self.sample_rate_hz!r}'
@@ -275,9 +282,14 @@ def check_fits_in_memory(config: RunConfig) -> None:
         raise ParameterError(msg)
 
 
-def run_inprocess(config: RunConfig) -> tuple[SimulationResult, dict[str, Any]]:
-    """Run the tightly coupled in-process engine; return the result and its report dict."""
-    check_fits_in_memory(config)  # before anything is allocated
+def run_inprocess(config: RunConfig, keep_signals: bool = True) -> tuple[SimulationResult, dict[str, Any]]:
+    """Run the tightly coupled in-process engine; return the result and its report dict.
+
+    ``keep_signals=False``: the result holds no signals; a road then runs in pieces, in the
+    same memory however long it is (a UTM run, periodic, keeps its signals for its cycles).
+    """
+    if keep_signals or config.scenario != 'road':
+        check_fits_in_memory(config)  # before anything is allocated
     from ..core.engine import simulate_road, simulate_utm
 
     duration = config.resolved_duration_s()
@@ -291,6 +303,7 @@ def run_inprocess(config: RunConfig) -> tuple[SimulationResult, dict[str, Any]]:
             daq=daq,
             substeps=config.substeps,
             circuit=config.circuit_params(),
+            keep_signals=keep_signals,
         )
     else:
         result = simulate_utm(

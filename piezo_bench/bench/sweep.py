@@ -237,7 +237,7 @@ def run_cells(cells: Sequence[Cell], outputs: tuple[str, ...] | None = None) -> 
     for cell in cells:
         started = time.perf_counter()
         try:
-            _, report = run_inprocess(cell.config)
+            _, report = run_inprocess(cell.config, keep_signals=False)
         except Exception as exc:  # a model's refusal (ParameterError), a bug: this cell fails, not the study
             failures.append(f'cell {cell.index} ({_values_text(cell)}): {type(exc).__name__}: {exc}')
             continue

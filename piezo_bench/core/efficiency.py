@@ -29,6 +29,7 @@ __all__ = [
     'IdealSignals',
     'MeasuredSignals',
     'PowerFigures',
+    'RunningReport',
     'circuit_report',
     'cycle_bounds',
     'efficiency_report',
@@ -163,6 +164,20 @@ def _with_cycles(
     )
 
 
+def _power_figures(
+    electrical_j: float, mechanical_net_j: float, mechanical_in_j: float, duration: float
+) -> PowerFigures:
+    """Mean powers over ``duration`` from the run's energies, and eta_NP (eq. 13)."""
+    p_ele = electrical_j / duration
+    p_in = mechanical_in_j / duration
+    return PowerFigures(
+        P_ele_W=p_ele,
+        P_mec_net_W=mechanical_net_j / duration,
+        P_mec_in_W=p_in,
+        eta_NP=_ratio(p_ele, p_in),
+    )
+
+
 def ideal_figures(signals: IdealSignals, period_s: float | None) -> PowerFigures:
     """Figures from the exact per-step energies (peaks from the sampled powers)."""
     n = signals.mechanical_power.size
@@ -170,14 +185,7 @@ def ideal_figures(signals: IdealSignals, period_s: float | None) -> PowerFigures
     e_mec = np.asarray(signals.step_mechanical_J)
     e_ele = np.asarray(signals.step_electrical_J)
     e_mec_in = np.maximum(e_mec, 0.0)
-    p_ele = float(np.sum(e_ele)) / duration
-    p_in = float(np.sum(e_mec_in)) / duration
-    base = PowerFigures(
-        P_ele_W=p_ele,
-        P_mec_net_W=float(np.sum(e_mec)) / duration,
-        P_mec_in_W=p_in,
-        eta_NP=_ratio(p_ele, p_in),
-    )
+    base = _power_figures(float(np.sum(e_ele)), float(np.sum(e_mec)), float(np.sum(e_mec_in)), duration)
     if period_s is None:
         return base
     bounds = cycle_bounds(n, signals.sample_period_s, period_s)
@@ -201,14 +209,7 @@ def measured_figures(signals: MeasuredSignals, period_s: float | None) -> PowerF
     p_mec = signals.force * signals.velocity
     p_in = np.maximum(p_mec, 0.0)
     p_ele = signals.voltage * signals.current
-    mean_ele = simpson_integral(p_ele, h) / duration
-    mean_in = simpson_integral(p_in, h) / duration
-    base = PowerFigures(
-        P_ele_W=mean_ele,
-        P_mec_net_W=simpson_integral(p_mec, h) / duration,
-        P_mec_in_W=mean_in,
-        eta_NP=_ratio(mean_ele, mean_in),
-    )
+    base = _power_figures(simpson_integral(p_ele, h), simpson_integral(p_mec, h), simpson_integral(p_in, h), duration)
     if period_s is None:
         return base
     bounds = cycle_bounds(n, h, period_s)
@@ -225,6 +226,10 @@ def energy_balance(signals: IdealSignals, stored_change_j: float) -> EnergyBalan
     e_ele = float(np.sum(signals.step_electrical_J))
     e_damp = float(np.sum(signals.step_damping_J))
     e_hyst = float(np.sum(signals.step_hysteresis_J))
+    return _balance(e_mec, e_ele, e_damp, e_hyst, stored_change_j)
+
+
+def _balance(e_mec: float, e_ele: float, e_damp: float, e_hyst: float, stored_change_j: float) -> EnergyBalance:
     residual = e_mec - (e_ele + e_damp + e_hyst + stored_change_j)
     losses = e_ele + e_damp + e_hyst
     return EnergyBalance(
@@ -254,6 +259,78 @@ def efficiency_report(
         measured=None if measured is None else measured_figures(measured, period_s),
         energy_balance=energy_balance(ideal, float(stored[-1] - stored[0])),
     )
+
+
+class _RunningSimpson:
+    """`simpson_integral` of a signal that comes in pieces: the composite rule over an even
+    number of intervals as they come, the last two or three intervals (the end rule's) kept."""
+
+    def __init__(self, sample_period_s: float) -> None:
+        self.h = sample_period_s
+        self.total = 0.0
+        self.tail = np.zeros(0)
+
+    def add(self, values: FloatArray) -> None:
+        buffer = np.concatenate([self.tail, values])
+        done = len(buffer) - 3  # samples 0 .. done are integrated now: an even number of intervals
+        done -= done % 2
+        if done >= 2:
+            self.total += simpson_integral(buffer[: done + 1], self.h)
+            buffer = buffer[done:]
+        self.tail = buffer
+
+    def value(self) -> float:
+        return self.total + simpson_integral(self.tail, self.h)
+
+
+class RunningReport:
+    """The `efficiency_report` of an aperiodic run (a road, eq. 13), built piece by piece.
+
+    What a run that keeps no signals needs: the sums of the exact per-step energies, Simpson's
+    rule over the measured powers carried across the pieces, and the stack's stored energy at
+    the first and the last sample. The figures equal `efficiency_report`'s of the whole run
+    to rounding (the sums are taken in another order).
+    """
+
+    def __init__(self, sample_period_s: float) -> None:
+        self.h = sample_period_s
+        self.samples = 0
+        self._stored = (math.nan, math.nan)  # at the first and the latest sample
+        self._ideal = np.zeros(5)  # mechanical net, mechanical in, electrical, damping, hysteresis [J]
+        self._measured: tuple[_RunningSimpson, ...] | None = None  # electrical, mechanical net, mechanical in
+
+    def add(self, ideal: IdealSignals, measured: MeasuredSignals | None, stored_energy_j: FloatArray) -> None:
+        """The next consecutive samples of the run."""
+        e_mec = np.asarray(ideal.step_mechanical_J)
+        flows = (e_mec, np.maximum(e_mec, 0.0), ideal.step_electrical_J, ideal.step_damping_J, ideal.step_hysteresis_J)
+        self._ideal += [float(np.sum(f)) for f in flows]
+        stored = np.asarray(stored_energy_j, dtype=np.float64)
+        self._stored = (stored[0] if self.samples == 0 else self._stored[0], stored[-1])
+        self.samples += stored.size
+        if measured is not None:
+            if self._measured is None:
+                self._measured = (_RunningSimpson(self.h), _RunningSimpson(self.h), _RunningSimpson(self.h))
+            p_mec = measured.force * measured.velocity
+            for running, power in zip(
+                self._measured, (measured.voltage * measured.current, p_mec, np.maximum(p_mec, 0.0)), strict=True
+            ):
+                running.add(power)
+
+    def report(self) -> EfficiencyReport:
+        duration = (self.samples - 1) * self.h
+        e_mec, e_in, e_ele, e_damp, e_hyst = (float(x) for x in self._ideal)
+        measured = None
+        if self._measured is not None:
+            electrical, mechanical_net, mechanical_in = (running.value() for running in self._measured)
+            measured = _power_figures(electrical, mechanical_net, mechanical_in, duration)
+        return EfficiencyReport(
+            duration_s=duration,
+            samples=self.samples,
+            period_s=None,
+            ideal=_power_figures(e_ele, e_mec, e_in, duration),
+            measured=measured,
+            energy_balance=_balance(e_mec, e_ele, e_damp, e_hyst, float(self._stored[1] - self._stored[0])),
+        )
 
 
 def circuit_report(

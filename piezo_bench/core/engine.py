@@ -21,6 +21,7 @@ from .efficiency import (
     EfficiencyReport,
     IdealSignals,
     MeasuredSignals,
+    RunningReport,
     circuit_report,
     efficiency_report,
     storage_energy_j,
@@ -37,6 +38,7 @@ from .utm import Excitation, ProfileExcitation
 __all__ = [
     'MEASURED_SIGNALS',
     'PORT_SIGNALS',
+    'STREAM_CHUNK_SAMPLES',
     'SimulationResult',
     'simulate_road',
     'simulate_road_split',
@@ -80,6 +82,18 @@ def _sample_times(n: int, sample_period_s: float) -> FloatArray:
     return np.asarray(np.arange(n, dtype=np.float64) * sample_period_s, dtype=np.float64)
 
 
+#: Samples per piece of a road that keeps no signals (`simulate_road`'s ``keep_signals=False``):
+#: a piece's signals take ~260 B a sample, so ~34 MB, however long the road.
+STREAM_CHUNK_SAMPLES = 2**17
+
+
+def _chunk(chunk_samples: int) -> int:
+    if not isinstance(chunk_samples, int) or chunk_samples < 1:
+        msg = f'chunk_samples must be an integer >= 1, got {chunk_samples!r}'
+        raise ParameterError(msg)
+    return chunk_samples
+
+
 def _sample_count(duration_s: float, sample_period_s: float) -> int:
     require_positive('duration_s', duration_s)
     n = round(duration_s / sample_period_s) + 1
@@ -110,15 +124,7 @@ def _finish(
     signals['step_hysteresis_J'] = frame.dissipated
     signals['hysteresis_voltage'] = frame.hysteresis_voltage
     signals['terminal_charge'] = frame.terminal_charge
-    ideal = IdealSignals(
-        sample_period_s=h,
-        mechanical_power=signals['force'] * signals['velocity'],
-        electrical_power=signals['voltage'] * signals['current'],
-        step_mechanical_J=frame.energy[:, 0],
-        step_electrical_J=frame.energy[:, 1],
-        step_damping_J=frame.energy[:, 2],
-        step_hysteresis_J=frame.dissipated,
-    )
+    ideal = _ideal_signals(frame, h, signals)
     measured = None
     if daq is not None:
         chain = MeasurementChain(daq)
@@ -134,9 +140,8 @@ def _finish(
         assert isinstance(circuit, CircuitParams)
         signals.update(_circuit_signals(frame))
         summary = _circuit_summary(circuit, frame, report.duration_s)
-    elif isinstance(circuit, CircuitParams):  # the resistor: all it takes is its DC load's
-        e_ele = float(np.sum(frame.energy[:, 1]))
-        summary = circuit_report(circuit, report.duration_s, e_ele, e_ele, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    elif isinstance(circuit, CircuitParams):
+        summary = _resistor_summary(circuit, report.duration_s, float(np.sum(frame.energy[:, 1])))
     return SimulationResult(
         scenario=scenario,
         sample_period_s=h,
@@ -145,6 +150,82 @@ def _finish(
         wall_time_s=time.perf_counter() - started,
         parameters=parameters,
         circuit=summary,
+    )
+
+
+def _resistor_summary(circuit: CircuitParams, duration_s: float, electrical_j: float) -> dict[str, object]:
+    """The circuit object of the resistor: all it takes is its DC load's."""
+    return circuit_report(circuit, duration_s, electrical_j, electrical_j, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def _streamed(
+    scenario: str,
+    sim: StepSimulator | CircuitSimulator,
+    n: int,
+    next_input: Callable[[int], FloatArray],
+    daq: DaqParams | None,
+    parameters: dict[str, object],
+    started: float,
+    chunk_samples: int,
+) -> SimulationResult:
+    """A run in pieces of ``chunk_samples`` that keeps no signals, only what its report needs:
+    memory stays that of one piece however long the run. ``next_input(count)`` gives the
+    known input of the next ``count`` samples. Aperiodic runs only (`RunningReport`)."""
+    h = sim.sample_period_s
+    running = RunningReport(h)
+    chain = MeasurementChain(daq) if daq is not None else None
+    totals = np.zeros(0)
+    first_state: FloatArray | None = None  # storage voltage and inductor current at the first sample
+    last_state = np.zeros(2)  # and at the latest
+    wakes = 0.0
+    for first in range(0, n, chunk_samples):
+        frame = sim.advance(next_input(min(chunk_samples, n - first)))
+        port = {name: frame.output(name) for name in PORT_SIGNALS}
+        measured = None
+        if chain is not None:
+            m = chain.process(port['force'], port['displacement'], port['voltage'], port['current'])
+            measured = MeasuredSignals(h, m.force, m.velocity, m.voltage, m.current)
+        running.add(_ideal_signals(frame, h, port), measured, frame.stored_energy)
+        sums = np.sum(frame.energy, axis=0)
+        totals = sums if first == 0 else totals + sums
+        if isinstance(frame, CircuitFrame):
+            wakes += float(np.sum(frame.wakes))
+            if first_state is None:
+                first_state = np.array([frame.storage_voltage[0], frame.inductor_current[0]])
+            last_state = np.array([frame.storage_voltage[-1], frame.inductor_current[-1]])
+        del frame, port, measured  # the next piece is allocated without this one
+    report = running.report()
+    if chain is not None:
+        parameters['adc_clipped_samples'] = dict(chain.clipped_total)
+    circuit = parameters.get('circuit')
+    summary = None
+    if first_state is not None:
+        assert isinstance(circuit, CircuitParams)
+        v_ends, i_ends = np.stack([first_state, last_state], axis=1)
+        summary = _circuit_summary_of(circuit, totals, v_ends, i_ends, wakes, report.duration_s)
+    elif isinstance(circuit, CircuitParams):
+        summary = _resistor_summary(circuit, report.duration_s, float(totals[1]))
+    return SimulationResult(
+        scenario=scenario,
+        sample_period_s=h,
+        signals={},
+        report=report,
+        wall_time_s=time.perf_counter() - started,
+        parameters=parameters,
+        circuit=summary,
+    )
+
+
+def _ideal_signals(frame: StepFrame, h: float, signals: dict[str, FloatArray]) -> IdealSignals:
+    """The report's ideal inputs; ``signals`` holds the frame's port signals by name."""
+    return IdealSignals(
+        sample_period_s=h,
+        mechanical_power=signals['force'] * signals['velocity'],
+        electrical_power=signals['voltage'] * signals['current'],
+        step_mechanical_J=frame.energy[:, 0],
+        step_electrical_J=frame.energy[:, 1],
+        step_damping_J=frame.energy[:, 2],
+        step_hysteresis_J=frame.dissipated,
     )
 
 
@@ -163,9 +244,27 @@ def _circuit_signals(frame: CircuitFrame) -> dict[str, FloatArray]:
 
 
 def _circuit_summary(params: CircuitParams, frame: CircuitFrame, duration_s: float) -> dict[str, object]:
-    totals = np.sum(frame.energy, axis=0)
-    storage = storage_energy_j(params, frame.storage_voltage[[0, -1]])
-    i_l = frame.inductor_current[[0, -1]]
+    return _circuit_summary_of(
+        params,
+        np.sum(frame.energy, axis=0),
+        frame.storage_voltage[[0, -1]],
+        frame.inductor_current[[0, -1]],
+        float(np.sum(frame.wakes)),
+        duration_s,
+    )
+
+
+def _circuit_summary_of(
+    params: CircuitParams,
+    totals: FloatArray,
+    storage_voltage_ends: FloatArray,
+    inductor_current_ends: FloatArray,
+    sensor_wakes: float,
+    duration_s: float,
+) -> dict[str, object]:
+    """The circuit object from the run's energy totals (`CIRCUIT_FLOWS`) and its end states."""
+    storage = storage_energy_j(params, storage_voltage_ends)
+    i_l = inductor_current_ends
     return circuit_report(
         params,
         duration_s,
@@ -175,8 +274,8 @@ def _circuit_summary(params: CircuitParams, frame: CircuitFrame, duration_s: flo
         switch_j=float(totals[5]),
         storage_change_j=float(storage[1] - storage[0]),
         inductor_change_j=float(0.5 * params.inversion_inductance_h * (i_l[1] ** 2 - i_l[0] ** 2)),
-        storage_voltage_v=float(frame.storage_voltage[-1]),
-        sensor_wakes=float(np.sum(frame.wakes)),
+        storage_voltage_v=float(storage_voltage_ends[-1]),
+        sensor_wakes=sensor_wakes,
     )
 
 
@@ -270,6 +369,8 @@ def simulate_road(
     daq: DaqParams | None = None,
     substeps: int = 1,
     circuit: CircuitParams | None = None,
+    keep_signals: bool = True,
+    chunk_samples: int = STREAM_CHUNK_SAMPLES,
 ) -> SimulationResult:
     """Quarter car with the stack in the strut over a road, all coupled in one exact step.
 
@@ -285,6 +386,11 @@ def simulate_road(
         Exact sub-steps per sample (for convergence studies).
     circuit : CircuitParams, optional
         An interface circuit of MODEL.md section 8 in place of ``load``.
+    keep_signals : bool
+        False: the result holds no signals (``signals`` is empty), only the report and the
+        circuit object, and a road longer than ``chunk_samples`` runs in pieces of that
+        many samples, so memory stays flat however long the road (a 3-hour drive in the
+        memory of a 2-minute one). Its figures equal the whole run's to rounding.
     """
     started = time.perf_counter()
     road = road if road is not None else RoadParams()
@@ -294,6 +400,21 @@ def simulate_road(
     source, sample_rate = _road_source(road)
     h = 1.0 / sample_rate
     n = _sample_count(duration_s, h)
+    parameters: dict[str, object] = {
+        'road': road,
+        'car': car,
+        'load': load,
+        'transducer': transducer,
+        'circuit': circuit,
+    }
+    daq = daq if daq is not None else DaqParams(sample_rate_hz=sample_rate)
+    if not keep_signals and n > _chunk(chunk_samples):
+        sim = _stack_simulator(lambda g: build_road_model(car, transducer, g), circuit, load, h, substeps)
+
+        def heights(count: int) -> FloatArray:
+            return source.generate(count).height[:, None]
+
+        return _streamed('road', sim, n, heights, daq, parameters, started, chunk_samples)
     road_frame = source.generate(n)
     sim = _stack_simulator(lambda g: build_road_model(car, transducer, g), circuit, load, h, substeps)
     frame = sim.advance(road_frame.height[:, None])
@@ -303,16 +424,10 @@ def simulate_road(
         'unsprung_displacement': frame.state('unsprung_displacement'),
         'sprung_displacement': frame.state('sprung_displacement'),
     }
-    return _finish(
-        'road',
-        sim,
-        frame,
-        daq if daq is not None else DaqParams(sample_rate_hz=sample_rate),
-        None,
-        extra,
-        started,
-        {'road': road, 'car': car, 'load': load, 'transducer': transducer, 'circuit': circuit},
-    )
+    result = _finish('road', sim, frame, daq, None, extra, started, parameters)
+    if not keep_signals:
+        result.signals = {}
+    return result
 
 
 def simulate_road_split(
