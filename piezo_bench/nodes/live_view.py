@@ -145,7 +145,7 @@ class LiveViewNode(BenchNode):
         self.channels[REPORT_CHANNEL].log(msg.data.encode(), log_time=self._sim_time_ns)  # once: never dropped
 
     def close(self) -> None:
-        self.take_polled()  # what arrived before the stop is shown too
+        self.take_everything()  # what arrived before the stop is shown too, the final report included
         self.server.stop()
 
 
