@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 __all__ = [
     'CREDIT_WINDOW_FRAMES',
     'HEADER_LENGTH',
+    'MAX_DURATION_S',
     'Frame',
     'FrameError',
     'FrameJoiner',
@@ -49,6 +50,9 @@ HEADER_LENGTH = 3
 #: enough that the 20 ms polls of harvester, DAQ and monitor in a row never hold the source
 #: back; the frame topics keep twice as many (see ``contract.qos_spec``).
 CREDIT_WINDOW_FRAMES = 256
+
+#: The longest run a bench takes [s] (116 days of sim time), on every engine.
+MAX_DURATION_S = 1e7
 
 
 class FrameError(ValueError):

@@ -47,7 +47,8 @@ def _cli(*args: str, env: dict[str, str] | None = None, timeout: float = 300) ->
         (['run', 'utm', '--bag', '/proc/x'], '/proc/x: cannot create the bag folder'),
         (['run', 'road', '--engine', 'inprocess', '--bag', '/proc/x/y'], '/proc/x/y: cannot create the bag folder'),
         (['run', 'utm', '--engine', 'inprocess', '--duration-s', '1e7'], 'holds 1e+10 samples, about 3.73e+03 GiB'),
-        (['run', 'road', '--duration-s', '1e12'], 'duration_s must be at most 1e+07 s (116 days'),
+        (['run', 'road', '--duration-s', '1e12'], 'the run must last at most 1e+07 s (116 days), got 1e+12 s'),
+        (['run', 'utm', '--waveform', 'sine', '--cycles', '1000000000'], 'the run must last at most 1e+07 s'),
     ],
 )
 def test_bad_input_gives_a_one_line_error(args: list[str], needle: str) -> None:

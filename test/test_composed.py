@@ -146,6 +146,67 @@ def test_interrupting_a_composed_run_closes_its_bag_and_leaves_no_process(
     assert subprocess.run(['pgrep', '-f', str(logs)], capture_output=True, text=True).stdout == ''
 
 
+_FAILING_CLOSE = """
+import os, signal, sys, threading
+from piezo_bench.nodes.bench_node import BenchNode
+from piezo_bench.nodes.lifecycle import run_nodes
+
+class Failing(BenchNode):
+    def __init__(self):
+        super().__init__('failing')
+    def close(self):
+        raise OSError('disk full')
+
+class Closing(BenchNode):
+    def __init__(self):
+        super().__init__('closing')
+    def close(self):
+        print('closing closed', flush=True)
+
+threading.Timer(2.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+sys.exit(run_nodes([('failing', Failing), ('closing', Closing)], [sys.argv[0]]))
+"""
+
+
+def test_a_component_whose_close_fails_is_named_and_the_others_still_close(ros_env: dict[str, str]) -> None:
+    result = subprocess.run(
+        [sys.executable, '-c', _FAILING_CLOSE], capture_output=True, text=True, timeout=60, env=ros_env
+    )
+    assert result.returncode == 1, result.stderr
+    assert 'failing: error: close failed: OSError: disk full' in result.stderr.splitlines()
+    assert 'Traceback' not in result.stderr
+    assert result.stdout.strip() == 'closing closed'
+
+
+def test_the_composed_process_writes_one_profile(ros_env: dict[str, str], tmp_path: Path) -> None:
+    overrides = RunConfig(scenario='utm', duration_s=1.0).node_overrides()
+    runner = _composed_runner(tmp_path, overrides, 11)
+    runner.profile_dir = tmp_path / 'profiles'
+    runner.run()
+    assert sorted(p.name for p in (tmp_path / 'profiles').iterdir()) == ['composed.prof']
+
+
+def test_the_parameters_file_keeps_every_type(tmp_path: Path) -> None:
+    """Strings stay strings (quoted: ROS reads a bare 1e5 or true as a number or a bool)."""
+    import yaml
+
+    from piezo_bench.bench.processes import write_parameters_file
+
+    values = {'a': 'true', 'b': '1e5', 'c': '', 'road.seed': 3, 'road.speed': 13.9, 'on': False, 'sinks': ['x', 'y']}
+    text = write_parameters_file(tmp_path / 'p.yaml', {'node': values}).read_text()
+    read = yaml.safe_load(text)['node']['ros__parameters']
+    assert read == {
+        'a': 'true',
+        'b': '1e5',
+        'c': '',
+        'road': {'seed': 3, 'speed': 13.9},
+        'on': False,
+        'sinks': ['x', 'y'],
+    }
+    assert "'1e5'" in text
+    assert "'true'" in text
+
+
 def test_the_composed_executable_refuses_unknown_nodes(ros_env: dict[str, str]) -> None:
     result = subprocess.run(
         [sys.executable, '-m', 'piezo_bench.nodes.composed', 'transducer', 'wheel', '--ros-args', '-p', 'a:=1'],

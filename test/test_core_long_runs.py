@@ -84,5 +84,5 @@ def test_memory_stays_flat_however_long_the_road() -> None:
 
 
 def test_a_bad_piece_size_is_named() -> None:
-    with pytest.raises(ValueError, match='chunk_samples must be an integer >= 1, got 0'):
-        simulate_road(RoadParams(), 200.0, keep_signals=False, chunk_samples=0)
+    with pytest.raises(ValueError, match='chunk_samples must be an integer >= 100, got 99'):
+        simulate_road(RoadParams(), 200.0, keep_signals=False, chunk_samples=99)

@@ -137,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument('--log-dir', type=Path, default=None, help='node logs (default: a temporary folder)')
     replay.add_argument('--profile-dir', type=Path, default=None, help='every node writes a cProfile of its run here')
     replay.add_argument('--external', type=_names, default=(), help='NAME[,NAME...]: your own nodes stand in')
-    replay.add_argument('--engine', choices=ENGINES[::2], default=ENGINES[0], help='how to run the nodes')
+    replay.add_argument('--engine', choices=('nodes', 'composed'), default='nodes', help='how to run the nodes')
     _add_live_options(replay)
     ident = sub.add_parser('identify', help="fit the stack's parameters to UTM runs (eq. 17)")
     ident.add_argument('bags', type=Path, nargs='+', help='bags with /stack/force and /daq/measured')

@@ -67,8 +67,14 @@ def write_parameters_file(path: Path, parameters: dict[str, dict[str, Any]]) -> 
             level[leaf] = list(value) if isinstance(value, tuple) else value
         return out
 
+    class QuotingDumper(yaml.SafeDumper):
+        """Every string quoted: ROS reads a bare ``1e5``, ``inf`` or ``true`` as a number or a bool."""
+
+    QuotingDumper.add_representer(
+        str, lambda dumper, text: dumper.represent_scalar('tag:yaml.org,2002:str', text, style="'")
+    )
     sections = {node: {'ros__parameters': nested(flat)} for node, flat in parameters.items()}
-    path.write_text(yaml.safe_dump(sections, sort_keys=False), encoding='utf-8')
+    path.write_text(yaml.dump(sections, Dumper=QuotingDumper, sort_keys=False), encoding='utf-8')
     return path
 
 

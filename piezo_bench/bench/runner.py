@@ -231,9 +231,9 @@ class BenchRunner:
             out.append(NodeProcess(name, command, self.log_dir / f'{name}.log'))
         return out
 
-    def _hosted(self, names: set[str] | None = None) -> list[str]:
-        """Every node the started processes run, in the processes' order (``names``: only those)."""
-        return [h for n in self.nodes for h in n.hosts if names is None or h in names]
+    def _hosted(self) -> list[str]:
+        """Every node the started processes run, in the processes' order."""
+        return [name for process in self.nodes for name in process.hosts]
 
     # ---------------------------------------------------------------------------------------
     def run(self) -> RunOutcome:

@@ -15,6 +15,7 @@ if TYPE_CHECKING:  # the engines load numba and scipy: only when a run needs the
     from ..core.engine import SimulationResult
     from ..core.road import ProfileRoad
 from ..csvio import read_columns
+from ..frames import MAX_DURATION_S
 from .stack_params import stack_overrides
 
 __all__ = [
@@ -25,10 +26,6 @@ __all__ = [
     'report_dict',
     'run_inprocess',
 ]
-
-
-#: The longest run: the node sources' ``duration_s`` range, the same for every engine.
-MAX_DURATION_S = 1e7
 
 
 @dataclass(frozen=True)
@@ -84,9 +81,6 @@ class RunConfig:
         if self.duration_s is not None and not (math.isfinite(self.duration_s) and self.duration_s > 0):
             msg = f'duration_s must be > 0, got {self.duration_s!r}'
             raise ParameterError(msg)
-        if self.duration_s is not None and self.duration_s > MAX_DURATION_S:
-            msg = f'duration_s must be at most {MAX_DURATION_S:g} s (116 days), got {self.duration_s!r}'
-            raise ParameterError(msg)
         if not (math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0.0):
             msg = f'sample_rate_hz must be > 0, got {self.sample_rate_hz!r}'
             raise ParameterError(msg)
@@ -107,6 +101,14 @@ class RunConfig:
             msg = 'waveform profile needs --profile FILE.csv'
             raise ParameterError(msg)
         self.circuit_params()  # a bad circuit option is an error before anything runs
+        # the length, given or what --cycles make of the period (a profile is as long as its file)
+        length = self.duration_s
+        if length is None and self.scenario == 'utm' and self.waveform != 'profile':
+            length = self.resolved_duration_s()
+        if length is not None and length > MAX_DURATION_S:
+            days = MAX_DURATION_S / 86400.0
+            msg = f'the run must last at most {MAX_DURATION_S:g} s ({days:.0f} days), got {length:g} s'
+            raise ParameterError(msg)
 
     def circuit_params(self) -> CircuitParams:
         """The circuit of this run in SI units (by default the paper's resistor, ``load_kohm``)."""
@@ -285,8 +287,8 @@ def check_fits_in_memory(config: RunConfig) -> None:
 def run_inprocess(config: RunConfig, keep_signals: bool = True) -> tuple[SimulationResult, dict[str, Any]]:
     """Run the tightly coupled in-process engine; return the result and its report dict.
 
-    ``keep_signals=False``: the result holds no signals; a road then runs in pieces, in the
-    same memory however long it is (a UTM run, periodic, keeps its signals for its cycles).
+    ``keep_signals=False``: a road's result holds no signals, and it runs in pieces, in the
+    same memory however long it is; a UTM run (periodic) keeps its signals for its cycles.
     """
     if keep_signals or config.scenario != 'road':
         check_fits_in_memory(config)  # before anything is allocated

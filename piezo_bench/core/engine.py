@@ -87,9 +87,14 @@ def _sample_times(n: int, sample_period_s: float) -> FloatArray:
 STREAM_CHUNK_SAMPLES = 2**17
 
 
+#: The smallest piece: one frame of the node bench (with a circuit, pieces of a few samples
+#: move P_ele by ~1e-8, pieces of a frame and more by rounding only).
+MIN_CHUNK_SAMPLES = 100
+
+
 def _chunk(chunk_samples: int) -> int:
-    if not isinstance(chunk_samples, int) or chunk_samples < 1:
-        msg = f'chunk_samples must be an integer >= 1, got {chunk_samples!r}'
+    if isinstance(chunk_samples, bool) or not isinstance(chunk_samples, int) or chunk_samples < MIN_CHUNK_SAMPLES:
+        msg = f'chunk_samples must be an integer >= {MIN_CHUNK_SAMPLES}, got {chunk_samples!r}'
         raise ParameterError(msg)
     return chunk_samples
 
@@ -391,6 +396,8 @@ def simulate_road(
         circuit object, and a road longer than ``chunk_samples`` runs in pieces of that
         many samples, so memory stays flat however long the road (a 3-hour drive in the
         memory of a 2-minute one). Its figures equal the whole run's to rounding.
+    chunk_samples : int
+        Samples per piece without signals (at least `MIN_CHUNK_SAMPLES`).
     """
     started = time.perf_counter()
     road = road if road is not None else RoadParams()
@@ -408,15 +415,14 @@ def simulate_road(
         'circuit': circuit,
     }
     daq = daq if daq is not None else DaqParams(sample_rate_hz=sample_rate)
+    sim = _stack_simulator(lambda g: build_road_model(car, transducer, g), circuit, load, h, substeps)
     if not keep_signals and n > _chunk(chunk_samples):
-        sim = _stack_simulator(lambda g: build_road_model(car, transducer, g), circuit, load, h, substeps)
 
         def heights(count: int) -> FloatArray:
             return source.generate(count).height[:, None]
 
         return _streamed('road', sim, n, heights, daq, parameters, started, chunk_samples)
     road_frame = source.generate(n)
-    sim = _stack_simulator(lambda g: build_road_model(car, transducer, g), circuit, load, h, substeps)
     frame = sim.advance(road_frame.height[:, None])
     extra = {
         'road_height': road_frame.height,

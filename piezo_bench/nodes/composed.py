@@ -57,8 +57,9 @@ def main(args: list[str] | None = None) -> int:
         problem = f'unknown node {unknown[0]!r}' if unknown else 'no node to host'
         print(f'composed: error: {problem}; give node names of: {", ".join(COMPONENTS)}', file=sys.stderr)
         return 2
-    if len(set(names)) != len(names):
-        print(f'composed: error: a node is named twice in {" ".join(names)}', file=sys.stderr)
+    twice = sorted({name for name in names if names.count(name) > 1})
+    if twice:
+        print(f'composed: error: node {twice[0]} is named twice; each node runs once', file=sys.stderr)
         return 2
     return run_nodes([(name, component(name)) for name in names], argv)
 

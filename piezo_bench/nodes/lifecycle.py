@@ -7,7 +7,11 @@ that follows is bounded by a watchdog (below). Two node parameters, declared by
 - ``fast_exit`` (the runner sets it): once everything is closed, skip the interpreter's
   finalization, ~0.2 s of CPU per node at shutdown;
 - ``profile_dir`` (developers): write a cProfile of the node's run, from its construction
-  to its close (before the DDS teardown), to ``DIR/NAME.prof``.
+  to its close (before the DDS teardown), to ``DIR/NAME.prof`` (a process of several nodes,
+  the composed bench: ``DIR/composed.prof``).
+
+A node whose ``close()`` fails is named on stderr (``NAME: error: close failed: ...``) and the
+process exits with status 1, after every other node has closed and the teardown is done.
 """
 
 from __future__ import annotations
@@ -91,12 +95,14 @@ def run_nodes(factories: Sequence[tuple[str, Callable[..., BenchNode]]], argv: l
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        failed_close: list[BaseException] = []
         for node in nodes:  # every node closes what it writes, whatever another one's close did
             try:
                 node.close()
-            except BaseException as exc:  # raised once the DDS teardown is done
-                failed_close.append(exc)
+            except Exception as exc:  # named, and the process fails; the teardown goes on
+                print(
+                    f'{node.get_name()}: error: close failed: {type(exc).__name__}: {exc}', file=sys.stderr, flush=True
+                )
+                code = code or 1
             code = code or node.exit_code
         if profiler is not None:  # before the DDS teardown, which its watchdog may end
             profiler.disable()
@@ -108,8 +114,6 @@ def run_nodes(factories: Sequence[tuple[str, Callable[..., BenchNode]]], argv: l
             executor.shutdown()
         for node in nodes:
             node.destroy_node()
-        if failed_close:
-            raise failed_close[0]
         rclpy.try_shutdown()
         executor = None
         rclpy.get_default_context().destroy()  # the DDS participant and its shared memory go now

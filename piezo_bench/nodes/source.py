@@ -21,7 +21,7 @@ from diagnostic_msgs.msg import KeyValue
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, UInt64
 
-from ..frames import Frame
+from ..frames import MAX_DURATION_S, Frame
 from .bench_node import BenchNode
 from .parameters import NodeStartupError
 from .qos import topic_qos
@@ -37,7 +37,7 @@ class FrameSource(BenchNode):
     def __init__(self, node_name: str, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self.frame_size = int(self._declare('frame_size', 100, 'samples per frame', (1, 100000)))
-        self.duration_s = float(self._declare('duration_s', 60.0, 'length of the run [s]', (1e-3, 1e7)))
+        self.duration_s = float(self._declare('duration_s', 60.0, 'length of the run [s]', (1e-3, MAX_DURATION_S)))
         self.real_time = bool(self._declare('real_time', False, 'pace frames to the wall clock'))
         self.autostart = bool(self._declare('autostart', False, 'start without the runner once inputs match'))
         self.clock_period_s = float(
