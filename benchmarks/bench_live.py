@@ -5,7 +5,9 @@ Usage: python benchmarks/bench_live.py [--repeats 5] [--duration-s 60]
 Each repeat runs the recorded 60 s class C road twice, in turn (so the machine's drift falls
 on both alike): once plain, once with the live_view node and a foxglove.sdk.v1 WebSocket
 client in this process that subscribes every channel and reads everything. Prints the
-median run time (go signal to report) of each, their ratio, and the messages the client got.
+median run time (go signal to report) of each, their ratio, and the messages the client got;
+and the CPU each run took, the nodes' and this process's (the runner's and the client's):
+steadier than wall time on a machine whose speed moves between runs.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import resource
 import socket
 import statistics
 import tempfile
@@ -59,13 +62,15 @@ def _client(port: int, counts: list[int]) -> None:
     asyncio.run(main())
 
 
-def _run(config: RunConfig, live: bool, domain: int, counts: list[int]) -> float:
+def _run(config: RunConfig, live: bool, domain: int, counts: list[int]) -> tuple[float, float]:
+    """(run wall time, CPU of the nodes and of this process during the run) [s]."""
     bag = Path(tempfile.mkdtemp(prefix='bench_live_')) / 'bag'
     port = _free_port()
     client = None
     if live:
         client = threading.Thread(target=_client, args=(port, counts), daemon=True)
         client.start()
+    before = resource.getrusage(resource.RUSAGE_SELF)
     outcome = BenchRunner(
         config.scenario,
         config.node_overrides(),
@@ -76,7 +81,9 @@ def _run(config: RunConfig, live: bool, domain: int, counts: list[int]) -> float
     ).run()
     if client is not None:
         client.join(30.0)
-    return outcome.run_wall_s
+    after = resource.getrusage(resource.RUSAGE_SELF)
+    own = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+    return outcome.run_wall_s, sum(cpu or 0.0 for cpu in outcome.node_cpu_s.values()) + own
 
 
 def main() -> None:
@@ -87,16 +94,22 @@ def main() -> None:
     config = RunConfig(scenario='road', duration_s=args.duration_s)
     plain: list[float] = []
     live: list[float] = []
+    cpu: dict[bool, list[float]] = {False: [], True: []}
     counts: list[int] = []
     for k in range(args.repeats):
-        plain.append(_run(config, False, 40 + k % 2, counts))
-        live.append(_run(config, True, 42 + k % 2, counts))
+        for with_live, walls in ((False, plain), (True, live)):
+            wall, used = _run(config, with_live, 40 + 2 * with_live + k % 2, counts)
+            walls.append(wall)
+            cpu[with_live].append(used)
     p, q = statistics.median(plain), statistics.median(live)
     print(f'{args.duration_s:g} s class C road with the recorder, median of {args.repeats}, interleaved')
     for label, runs, median in (('plain', plain, p), ('--live + 1 client', live, q)):
         spread = ', '.join(f'{x:.2f}' for x in runs)
         print(f'  {label:<26} {median:.3f} s ({args.duration_s / median:.0f}x)  runs {spread}')
     print(f'  the live view adds {100 * (q / p - 1):.0f} % to the run (target: at most 15 %)')
+    cpu_plain, cpu_live = statistics.median(cpu[False]), statistics.median(cpu[True])
+    print(f'  CPU per run, nodes and this process: {cpu_plain:.2f} s plain, {cpu_live:.2f} s with the view and client')
+    print(f'    (+{100 * (cpu_live / cpu_plain - 1):.0f} %)')
     print(f'  messages the client got per run: {", ".join(str(c) for c in counts)}')
 
 

@@ -123,9 +123,13 @@ def _graph_of(
         rclpy.try_shutdown(context=context)
 
 
-def test_every_node_publishes_and_reads_what_the_contract_says(ros_env: dict[str, str], tmp_path: Path) -> None:
-    """The ROS graph of a running bench (road, a circuit, recorded, live view) against the contract:
-    each node's publishers and subscriptions are exactly the topics the contract lists it on."""
+@pytest.mark.parametrize('recorded', [True, False], ids=['recorded', 'live-view-node'])
+def test_every_node_publishes_and_reads_what_the_contract_says(
+    ros_env: dict[str, str], tmp_path: Path, recorded: bool
+) -> None:
+    """The ROS graph of a running bench (road, a circuit, a live view; recorded, or not: then the
+    live view is a node of its own) against the contract: each node's publishers and
+    subscriptions are exactly the topics the contract lists it on."""
     import socket
     import threading
 
@@ -137,7 +141,7 @@ def test_every_node_publishes_and_reads_what_the_contract_says(ros_env: dict[str
     runner = BenchRunner(
         'road',
         config.node_overrides(),
-        bag=tmp_path / 'bag',
+        bag=tmp_path / 'bag' if recorded else None,
         domain_id=domain,
         log_dir=tmp_path / 'logs',
         total_frames=config.total_frames(),
@@ -153,7 +157,7 @@ def test_every_node_publishes_and_reads_what_the_contract_says(ros_env: dict[str
 
     thread = threading.Thread(target=run, daemon=True)
     thread.start()
-    names = sorted({*PIPELINES['road'], 'recorder', 'live_view'})
+    names = sorted({*PIPELINES['road'], 'recorder' if recorded else 'live_view'})
     expected = {
         name: (
             {t.name for t in TOPICS.values() if name in t.publishers},
@@ -168,6 +172,7 @@ def test_every_node_publishes_and_reads_what_the_contract_says(ros_env: dict[str
     assert done, 'the run did not end'
     if isinstance(done[0], BaseException):
         raise done[0]
+    assert ('live_view' in {n.name for n in runner.nodes}) is not recorded  # a recorder serves the view itself
     for name in names:
         assert graph.get(name, (None,))[0] == expected[name][0], f'{name} publishes'
         assert graph.get(name, (None, None))[1] == expected[name][1], f'{name} reads'

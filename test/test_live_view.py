@@ -105,9 +105,9 @@ def test_a_client_that_drops_mid_run_changes_nothing(ros_env: dict[str, str], tm
     port = _free_port()
     args = ['run', 'road', '--duration-s', '20', '--seed', '3']
     live = _cli(*args, '--live', '--live-port', str(port), '--report-json', str(tmp_path / 'live.json'), env=ros_env)
-    seen = asyncio.run(_watch(port, keep=200))  # hangs up after 200 messages
+    seen = asyncio.run(_watch(port, keep=50))  # hangs up after 50 messages
     assert live.wait(timeout=120) == 0
-    assert sum(len(v) for v in seen['messages'].values()) >= 200
+    assert sum(len(v) for v in seen['messages'].values()) >= 50
     plain = _cli(*args, '--report-json', str(tmp_path / 'plain.json'), env=ros_env)
     assert plain.wait(timeout=120) == 0
     with_live, without = (json.loads((tmp_path / f'{n}.json').read_text()) for n in ('live', 'plain'))

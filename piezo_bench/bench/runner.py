@@ -134,7 +134,7 @@ class BenchRunner:
         names = [self.source, *PIPELINES[self.scenario][1:]]
         if self.bag is not None:
             names.append('recorder')
-        if self.live is not None:
+        if self.live is not None and self.bag is None:  # a recorder serves the view itself
             names.append('live_view')
         return names
 
@@ -149,9 +149,7 @@ class BenchRunner:
         if name == 'quarter_car':
             params['publish_car_state'] = self.bag is not None
         if name == 'live_view':
-            if self.with_circuit:  # its storage too
-                params['topics'] = [*DEFAULT_TOPICS, *CIRCUIT_TOPICS]
-            params.update(self.live or {})
+            params.update(self._live_view_parameters())
         if name == 'recorder':
             assert self.bag is not None
             params.update(
@@ -161,8 +159,15 @@ class BenchRunner:
                     'credit_topics': list(frame_topics_of(PIPELINES[self.scenario], circuit=self.with_circuit)),
                 }
             )
+            if self.live is not None:  # from the frames it takes for the bag: no more readers
+                params['live'] = True
+                params.update({f'live.{key}': value for key, value in self._live_view_parameters().items()})
         params.update(self.overrides.get(name, {}))
         return params
+
+    def _live_view_parameters(self) -> dict[str, Any]:
+        params: dict[str, Any] = {'topics': [*DEFAULT_TOPICS, *CIRCUIT_TOPICS]} if self.with_circuit else {}
+        return params | (self.live or {})  # with a circuit its storage too
 
     def external_arguments(self, name: str) -> list[str]:
         """The ROS arguments an outside node needs to take ``name``'s place: its node name, the

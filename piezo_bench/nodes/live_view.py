@@ -1,12 +1,19 @@
 """live_view: the bench in Foxglove while it runs, served with the foxglove SDK's WebSocket server.
 
-It reads frame topics the way the recorder does (taken every poll period, several frames a
-wake-up) but it is no sink: it sends no credits, and it reads best-effort, so it can never
-hold the lockstep back; a viewer that cannot keep up loses display samples, never bench
-frames. Each frame becomes per-sample JSON messages (`piezo_bench.foxglove_view`),
-decimated to ``display_rate_hz`` of sim time, logged at their sim time; the running
-efficiency and the final report go out too, and the server's time follows sim time.
-Open ``ws://HOST:PORT`` in Foxglove (or Lichtblick) with ``config/foxglove_layout.json``.
+`LiveView` is the viewer's side: fed serialized frames, the running efficiency and the final
+report, it turns each frame into per-sample JSON messages (`piezo_bench.foxglove_view`),
+decimated to ``display_rate_hz`` of sim time, logged at their sim time, and the server's time
+follows sim time. Two hosts feed it:
+
+- the ``live_view`` node (this module's executable): it reads the frame topics the way the
+  recorder does (taken every poll period, several frames a wake-up), but it is no sink: it
+  sends no credits and reads best-effort, so it can never hold the lockstep back;
+- the recorder (``live:=true``): it hands the view the frames it takes for the bag anyway, so
+  a recorded run with a live view costs the publishers no extra reader (``piezo-bench run
+  ... --bag DIR --live`` does this).
+
+Either way a viewer that cannot keep up loses display samples, never bench frames. Open
+``ws://HOST:PORT`` in Foxglove (or Lichtblick) with ``config/foxglove_layout.json``.
 """
 
 from __future__ import annotations
@@ -36,30 +43,50 @@ from ..foxglove_view import (
 from ..frames import Frame, decode_cdr
 from .bench_node import BenchNode
 from .lifecycle import run_node
-from .parameters import NodeStartupError
+from .parameters import NodeStartupError, declare_parameter
 from .qos import qos_profile, topic_qos
 
-__all__ = ['LiveViewNode', 'main']
+__all__ = ['TIME_PERIOD_S', 'LiveView', 'LiveViewNode', 'declare_live_view', 'main']
+
+#: Least wall time between two time broadcasts [s]: a viewer's clock needs no more than 20 a second.
+TIME_PERIOD_S = 0.05
 
 
-class LiveViewNode(BenchNode):
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__('live_view', **kwargs)
-        host = str(self._declare('host', '127.0.0.1', 'address the WebSocket server listens on'))
-        port = int(self._declare('port', 8765, 'its TCP port', (1, 65535)))
-        self.display_rate_hz = float(
-            self._declare(
-                'display_rate_hz', DEFAULT_DISPLAY_RATE_HZ, 'samples shown per second of sim time', (0.1, 1e6)
-            )
-        )
-        self.max_rate_hz = float(
-            self._declare('max_rate_hz', 500.0, 'most messages a channel sends per second of wall time', (1.0, 1e6))
-        )
-        topics = [str(t) for t in self._declare('topics', list(DEFAULT_TOPICS), 'frame topics to show')]
-        try:
-            self.view = schemas(topics)
-        except ValueError as exc:
-            raise NodeStartupError(f'parameter topics: {exc}') from None
+def declare_live_view(node: BenchNode, prefix: str = '') -> LiveView:
+    """Declare the live view's parameters on ``node`` (``prefix``: e.g. ``live.`` in the
+    recorder) and start its server; a bad parameter or a port in use is a `NodeStartupError`."""
+
+    def declare(name: str, default: Any, description: str, bounds: tuple[float, float] | None = None) -> Any:
+        return declare_parameter(node, prefix + name, default, description, bounds)
+
+    host = str(declare('host', '127.0.0.1', 'address the WebSocket server listens on'))
+    port = int(declare('port', 8765, 'its TCP port', (1, 65535)))
+    display_rate_hz = float(
+        declare('display_rate_hz', DEFAULT_DISPLAY_RATE_HZ, 'samples shown per second of sim time', (0.1, 1e6))
+    )
+    max_rate_hz = float(
+        declare('max_rate_hz', 100.0, 'most messages a channel sends per second of wall time', (1.0, 1e6))
+    )
+    topics = [str(t) for t in declare('topics', list(DEFAULT_TOPICS), 'frame topics to show')]
+    try:
+        view = LiveView(host, port, topics, display_rate_hz, max_rate_hz, node.get_logger())
+    except ValueError as exc:
+        raise NodeStartupError(f'parameter {prefix}topics: {exc}') from None
+    except OSError as exc:
+        raise NodeStartupError(str(exc)) from None
+    node.get_logger().info(f'live view on ws://{host}:{port} ({", ".join(view.channels)})')
+    return view
+
+
+class LiveView:
+    """A Foxglove WebSocket server of the bench's frames, one JSON channel per frame topic,
+    plus the hysteresis loop, the running efficiency and the final report."""
+
+    def __init__(
+        self, host: str, port: int, topics: list[str], display_rate_hz: float, max_rate_hz: float, logger: Any
+    ) -> None:
+        self.topics = tuple(topics)
+        view = schemas(self.topics)  # ValueError: not a frame topic of the contract
         import foxglove
 
         try:
@@ -67,34 +94,25 @@ class LiveViewNode(BenchNode):
                 name='piezo_bench', host=host, port=port, capabilities=[foxglove.Capability.Time]
             )
         except Exception as exc:  # the SDK raises its own error for a port in use or a bad host
-            raise NodeStartupError(f'cannot serve the live view on {host}:{port}: {exc}') from None
-        self._thinning = {name: _Thinning(self.max_rate_hz) for name in self.view}
-        self.channels = {name: foxglove_channel(name) for name in self.view}
-        self.get_logger().info(f'live view on ws://{host}:{port} ({", ".join(self.view)})')
-        self._loop = HysteresisLoop() if HYSTERESIS_CHANNEL in self.view else None
+            raise OSError(f'cannot serve the live view on {host}:{port}: {exc}') from None
+        self.display_rate_hz = display_rate_hz
+        self.logger = logger
+        self._thinning = {name: _Thinning(max_rate_hz) for name in view}
+        self.channels = {name: foxglove_channel(name) for name in view}
+        self._loop = HysteresisLoop() if HYSTERESIS_CHANNEL in view else None
         self._pending: dict[str, dict[int, Frame]] = {'/stack/voltage': {}, '/load/current': {}}
         self._latest: dict[str, int] = {}
         self._loop_next = 0
         self._sim_time_ns = 0
-        viewer = qos_profile('viewer')
-        for topic in topics:  # ready once every one has a publisher: the view misses no start
-            self._inputs.append(
-                self.subscribe_serialized(Float64MultiArray, topic, self._on_frame(topic), viewer, polled=True)
-            )
-        self.subscribe_serialized(
-            DiagnosticArray, '/efficiency', self._on_efficiency, topic_qos('/efficiency'), polled=True
-        )
-        self.create_subscription(String, REPORT_CHANNEL, self._on_report, topic_qos(REPORT_CHANNEL))
+        self._time_sent_at = -1e9  # wall clock of the last time broadcast
 
-    def _on_frame(self, topic: str) -> Any:
-        def on_message(raw: bytes) -> None:
-            frame = decode_cdr(raw)
-            self._log(topic, frame)
-            self._advance_time(frame)
-            if self._loop is not None and topic in self._pending:
-                self._join_loop(topic, frame)
-
-        return on_message
+    def frame(self, topic: str, raw: bytes) -> None:
+        """One serialized frame of ``topic`` (one of `topics`)."""
+        frame = decode_cdr(raw)
+        self._log(topic, frame)
+        self._advance_time(frame)
+        if self._loop is not None and topic in self._pending:
+            self._join_loop(topic, frame)
 
     def _join_loop(self, topic: str, frame: Frame) -> None:
         assert self._loop is not None
@@ -102,7 +120,7 @@ class LiveViewNode(BenchNode):
         voltage, current = self._pending['/stack/voltage'], self._pending['/load/current']
         for sequence in sorted(set(voltage) & set(current)):
             if sequence != self._loop_next:
-                self.get_logger().warning(
+                self.logger.warning(
                     f'frames {self._loop_next}-{sequence - 1} of /stack/voltage or /load/current did not reach the '
                     "live view (best effort): the hysteresis loop's charge axis is offset from here on"
                 )
@@ -127,12 +145,18 @@ class LiveViewNode(BenchNode):
             channel.log(message, log_time, None)
 
     def _advance_time(self, frame: Frame) -> None:
+        """Sim time to the viewer's clock: at most every `TIME_PERIOD_S` of wall time (a frame's
+        worth of time messages per frame would double what a client reads), and at the end."""
         end = round((frame.t0_s + (frame.n_samples - 1) * frame.period_s) * 1e9)
         if end > self._sim_time_ns:
             self._sim_time_ns = end
-            self.server.broadcast_time(end)
+            now = time.monotonic()
+            if now - self._time_sent_at >= TIME_PERIOD_S:
+                self._time_sent_at = now
+                self.server.broadcast_time(end)
 
-    def _on_efficiency(self, raw: bytes) -> None:
+    def efficiency(self, raw: bytes) -> None:
+        """A serialized ``/efficiency`` message: the running figures."""
         channel = self.channels[EFFICIENCY_CHANNEL].base
         if not channel.has_sinks():
             return
@@ -141,12 +165,38 @@ class LiveViewNode(BenchNode):
             if sample is not None:
                 channel.log(sample[1], sample[0], None)
 
-    def _on_report(self, msg: String) -> None:
-        self.channels[REPORT_CHANNEL].log(msg.data.encode(), log_time=self._sim_time_ns)  # once: never dropped
+    def report(self, text: str) -> None:
+        """The final report (JSON): sent once, never dropped."""
+        self.server.broadcast_time(self._sim_time_ns)  # the run's end
+        self.channels[REPORT_CHANNEL].log(text.encode(), log_time=self._sim_time_ns)
+
+    def stop(self) -> None:
+        self.server.stop()
+
+
+class LiveViewNode(BenchNode):
+    """The live view as a node of its own: best-effort, polled readers of the frame topics."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('live_view', **kwargs)
+        self.view = declare_live_view(self)
+        viewer = qos_profile('viewer')
+        for topic in self.view.topics:  # ready once every one has a publisher: the view misses no start
+            self._inputs.append(
+                self.subscribe_serialized(
+                    Float64MultiArray, topic, lambda raw, topic=topic: self.view.frame(topic, raw), viewer, polled=True
+                )
+            )
+        self.subscribe_serialized(
+            DiagnosticArray, '/efficiency', self.view.efficiency, topic_qos('/efficiency'), polled=True
+        )
+        self.create_subscription(
+            String, REPORT_CHANNEL, lambda msg: self.view.report(msg.data), topic_qos(REPORT_CHANNEL)
+        )
 
     def close(self) -> None:
         self.take_everything()  # what arrived before the stop is shown too, the final report included
-        self.server.stop()
+        self.view.stop()
 
 
 class _Thinning:

@@ -5,12 +5,18 @@ of their frame, with the QoS their publishers offer. The run's configuration (th
 ``/bench/config``) goes into the bag both as that topic and as the bag's ``custom_data``.
 The bag is split every ``split_frames`` frames: what was written before a SIGKILL stays
 readable; SIGINT, SIGTERM or an error in this node close the bag cleanly.
+
+With ``live:=true`` the recorder also serves the live view (`live_view.LiveView`, its
+parameters under ``live.``) from the frames it takes for the bag: no more readers for the
+publishers to serve. The view never costs the bag anything: if it fails, it stops with a
+warning and the recording goes on.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from std_msgs.msg import String, UInt64
@@ -23,6 +29,9 @@ from .bench_node import BenchNode
 from .lifecycle import run_node
 from .parameters import NodeStartupError
 from .qos import message_class, qos_profile
+
+if TYPE_CHECKING:
+    from .live_view import LiveView
 
 __all__ = ['RecorderNode', 'main']
 
@@ -57,14 +66,22 @@ class RecorderNode(BenchNode):
         topics = [str(t) for t in self._declare('topics', list(DEFAULT_RECORDED), 'topics to record')]
         everywhere = [t for t in FRAME_TOPICS if not TOPICS[t].circuit_only]  # a circuit's: the runner adds them
         credit = [str(t) for t in self._declare('credit_topics', everywhere, 'frame topics a frame needs')]
+        live = bool(self._declare('live', False, 'serve the live view too (its parameters under live.)'))
         if not bag_path:
             raise NodeStartupError('parameter bag_path is required')
         unknown = [t for t in topics if t not in TOPICS]
         if unknown:
             raise NodeStartupError(f'parameter topics: not bench topics: {", ".join(unknown)}')
+        self.view: LiveView | None = None
+        if live:  # before the bag: a port in use leaves no empty bag behind
+            from .live_view import declare_live_view
+
+            self.view = declare_live_view(self, 'live.')
         try:
             self.bag = SplitBagWriter(bag_path, storage)
         except BagError as exc:
+            if self.view is not None:
+                self.view.stop()
             raise NodeStartupError(str(exc)) from exc
         self.bag.set_custom_data('piezo_bench.version', __version__)
         self.credit_topics = tuple(t for t in credit if t in topics)
@@ -99,12 +116,14 @@ class RecorderNode(BenchNode):
             self.bag.write(topic, stamp, raw)
             self._done[topic] = max(self._done[topic], sequence)
             self._credit()
+            self._show(topic, raw)
 
         return on_frame
 
     def _other_callback(self, topic: str) -> Any:
         def on_message(raw: bytes) -> None:
             self.bag.write(topic, self._sim_time_ns, raw)
+            self._show(topic, raw)
             if topic == '/bench/config':
                 self._store_config(raw)
             elif topic == '/bench/end':
@@ -117,6 +136,25 @@ class RecorderNode(BenchNode):
                 self._credit()
 
         return on_message
+
+    def _show(self, topic: str, raw: bytes) -> None:
+        """Hand the live view what it shows; a view that fails stops, the recording goes on."""
+        if self.view is None:
+            return
+        try:
+            if topic in self.view.topics:
+                self.view.frame(topic, raw)
+            elif topic == '/efficiency':
+                self.view.efficiency(raw)
+            elif topic == '/efficiency/report':
+                from rclpy.serialization import deserialize_message
+
+                self.view.report(deserialize_message(raw, String).data)
+        except Exception as exc:  # the view's, never the bag's
+            self.get_logger().warning(f'live view stopped ({type(exc).__name__}: {exc}); the recording goes on')
+            view, self.view = self.view, None
+            with contextlib.suppress(Exception):
+                view.stop()
 
     def _store_config(self, raw: bytes) -> None:
         from rclpy.serialization import deserialize_message
@@ -149,6 +187,8 @@ class RecorderNode(BenchNode):
             self.take_everything()
         finally:
             self.bag.close()
+            if self.view is not None:  # after the bag: the final report went out to it first
+                self.view.stop()
         self.get_logger().info(f'bag closed: {self.bag.path}')
 
 
