@@ -243,6 +243,16 @@ def test_piezo_bench_runs_a_road_from_the_install(install: Install, ros_env: dic
     figures = [report[kind][name] for kind in ('ideal', 'measured') for name in ('P_ele_W', 'P_mec_in_W', 'eta_NP')]
     assert all(math.isfinite(v) and v > 0.0 for v in figures), figures
     assert report['energy_balance']['relative_residual'] < 5e-3
+    # the composed bench from the same install: its process module ships too, and it computes the same
+    composed_path = tmp_path / 'road_composed.json'
+    command[-1] = str(composed_path)
+    done = _run(
+        [*command, '--engine', 'composed'], cwd=tmp_path, env=install.environment(ros_env, tmp_path), timeout=300
+    )
+    assert 'Traceback' not in done.stderr
+    composed = json.loads(composed_path.read_text())
+    assert composed['engine'] == 'composed'
+    assert (composed['ideal'], composed['measured']) == (report['ideal'], report['measured'])
 
 
 def _read_only(folder: Path, command: list[str]) -> list[str]:
