@@ -1,10 +1,38 @@
 """ament_python build of piezo_bench (colcon) and plain pip install."""
 
+import sys
 from glob import glob
+from pathlib import Path
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
+from setuptools.command.build_ext import build_ext
 
 PACKAGE = 'piezo_bench'
+# the core's kernels, compiled ahead of time from their numba sources (piezo_bench.core.kernels)
+KERNELS = Extension(f'{PACKAGE}.core._compiled_kernels', sources=[])
+
+
+class BuildExtWithKernels(build_ext):
+    """Compiles the kernels with numba.pycc; without numba or a C compiler the install still
+    works, and numba compiles the kernels at their first use instead (a warning says so)."""
+
+    def build_extension(self, ext: Extension) -> None:
+        if ext is not KERNELS:
+            super().build_extension(ext)
+            return
+        sys.path.insert(0, str(Path(__file__).resolve().parent))  # this source tree's piezo_bench
+        try:
+            from piezo_bench.core._ahead_of_time import compile_kernels_module
+
+            compile_kernels_module(Path(self.get_ext_fullpath(ext.name)).resolve())
+        except Exception as error:  # any failure leaves the JIT, which still works
+            print(
+                f'piezo_bench: warning: kernels not compiled at install ({error}); numba compiles them at first use',
+                file=sys.stderr,
+            )
+        finally:
+            sys.path.pop(0)
+
 
 # one executable per node, installed into lib/piezo_bench (colcon) or the venv's bin (pip)
 NODES = [
@@ -25,6 +53,8 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(include=[PACKAGE, f'{PACKAGE}.*']),
+    ext_modules=[KERNELS],
+    cmdclass={'build_ext': BuildExtWithKernels},
     # ROS's share/ layout, found at run time by piezo_bench.share (checkout, prefix, ament index)
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
@@ -49,7 +79,7 @@ setup(
         'pyarrow>=14',
     ],
     extras_require={'test': ['pytest']},
-    zip_safe=True,
+    zip_safe=False,  # an extension module
     maintainer='piezo_bench developers',
     maintainer_email='piezo-bench@example.org',
     description='ROS 2 virtual test bench for piezoelectric energy harvesting in suspensions',

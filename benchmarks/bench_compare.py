@@ -9,8 +9,9 @@ Each run is one process (`BenchRunner` with the recorder, 60 s class C road) imp
 package from the tree given, with the trees taken in turn, so that the machine's drift
 (1.5-2x within hours here) falls on all of them alike. Prints per tree the median run time
 (go signal to report) and its real-time factor, every run, the median start-up and the
-nodes' CPU per 100-sample frame. Run each tree once before (numba compiles its kernels per
-source tree at the first run).
+nodes' CPU per 100-sample frame. Build each tree's kernels first
+(``pip install -e TREE`` compiles them; a tree on PYTHONPATH alone falls back to numba's JIT,
+which compiles them at its first run).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Usage: python benchmarks/bench_core.py [--repeats 7]
 
 Each figure is the median of ``--repeats`` runs after one warm-up (which loads the compiled
-kernel from numba's cache, or compiles it on a fresh install).
+kernels, or has numba compile them where the install did not).
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ is what any recorder costs the publishers before it does any work of its own.
 The composed bench (``--engine composed``: the same nodes as components of one process)
 runs plain and recorded too. Its start-up floor is one process that does what every bench
 process must: import rclpy, create one node, exit, and load the kernels (import the module
-that holds them and load each from numba's cache, `compile_kernels`).
+that holds them and call each, `compile_kernels`).
 """
 
 from __future__ import annotations

@@ -10,5 +10,6 @@ fi
 touch .venv/COLCON_IGNORE  # a colcon workspace holding this checkout must not crawl the venv
 .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.txt
 .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
-# compile the core's kernels now (numba caches them beside the modules): the first run compiles nothing
+# the install above compiled the core's kernels (setup.py, numba.pycc); where it could not,
+# numba compiles them now into its cache beside the modules: the first run compiles nothing
 .venv/bin/python -c 'from piezo_bench.core import compile_kernels; compile_kernels()'

@@ -66,7 +66,19 @@ def test_ament_python_layout() -> None:
 
 
 PACKAGE = 'piezo_bench'
-IGNORED = ('.git', '.venv', '__pycache__', 'build', 'install', 'log', 'runs', '*.egg-info', '.*_cache', '*.nb[ic]')
+IGNORED = (
+    '.git',
+    '.venv',
+    '__pycache__',
+    'build',
+    'install',
+    'log',
+    'runs',
+    '*.egg-info',
+    '.*_cache',
+    '*.nb[ic]',
+    '*.so',
+)
 
 
 def _copy_checkout(dest: Path) -> Path:
@@ -190,11 +202,14 @@ def test_the_wheel_holds_every_module_and_shared_file(wheel: Path) -> None:
 def test_the_install_is_used_alone(install: Install, tmp_path: Path) -> None:
     """From outside the checkout, ``piezo_bench`` and its shared files come from the install."""
     probe = (
-        'import json, piezo_bench, piezo_bench.nodes.transducer; from piezo_bench.share import share_dir; '
-        'print(json.dumps([piezo_bench.__file__, str(share_dir())]))'
+        'import json, sys, piezo_bench, piezo_bench.nodes.transducer; from piezo_bench.share import share_dir; '
+        'from piezo_bench.core.kernels import KERNELS, _module; '
+        'print(json.dumps([piezo_bench.__file__, str(share_dir()), KERNELS, _module.__file__, "numba" in sys.modules]))'
     )
     done = _run([str(install.python), '-c', probe], cwd=tmp_path, env=install.env)
-    module, share = json.loads(done.stdout)
+    module, share, kernels, kernels_file, numba_imported = json.loads(done.stdout)
+    # setup.py compiled the kernels into the install: a node loads them without numba
+    assert (kernels, Path(kernels_file).parent, numba_imported) == ('compiled at install', install.site / 'core', False)
     assert Path(module).parent == install.site
     assert Path(share) == install.share
     assert not Path(module).is_relative_to(REPO)
@@ -265,10 +280,12 @@ def _cache_files(folder: Path) -> dict[str, tuple[int, int]]:
     return {str(p): (p.stat().st_size, p.stat().st_mtime_ns) for p in folder.rglob('*.nb[ic]')}
 
 
-def test_the_kernels_compile_once_where_the_install_is_read_only(
+def test_a_read_only_install_compiles_nothing_and_the_jit_caches_once(
     wheel_install: Install, ros_env: dict[str, str], tmp_path: Path
 ) -> None:
-    """A system install cannot hold numba's cache beside the modules: it goes to the user's cache."""
+    """A system install that the user cannot write to: its kernels were compiled when it was
+    built, so a run writes no cache anywhere; numba's JIT (the fallback,
+    ``PIEZO_BENCH_KERNELS=jit``) cannot cache beside the modules and caches in ~/.cache once."""
     for stale in wheel_install.site.rglob('*.nb[ic]'):  # left by the other tests, which run it writable
         stale.unlink()
     home = tmp_path / 'home'
@@ -283,17 +300,21 @@ def test_the_kernels_compile_once_where_the_install_is_read_only(
     else:
         for path in [wheel_install.site, *wheel_install.site.rglob('*')]:
             path.chmod(path.stat().st_mode & ~0o222)
+    jit = {**env, 'PIEZO_BENCH_KERNELS': 'jit'}
     try:
         _run(command, cwd=tmp_path, env=env, timeout=300)
+        compiled = _cache_files(home)
+        _run(command, cwd=tmp_path, env=jit, timeout=300)
         first = _cache_files(home)
-        _run(command, cwd=tmp_path, env=env, timeout=300)
+        _run(command, cwd=tmp_path, env=jit, timeout=300)
         second = _cache_files(home)
     finally:
         if os.geteuid() != 0:
             for path in [wheel_install.site, *wheel_install.site.rglob('*')]:
                 path.chmod(path.stat().st_mode | 0o200)
-    assert any(name.endswith('.nbi') for name in first), 'the first run cached no kernel under ~/.cache/numba'
-    assert second == first  # the second start compiled nothing: no cache file added or rewritten
+    assert compiled == {}  # the compiled kernels: nothing to cache
+    assert any(name.endswith('.nbi') for name in first), 'the JIT cached no kernel under ~/.cache/numba'
+    assert second == first  # the JIT's second start compiled nothing: no cache file added or rewritten
     assert _cache_files(wheel_install.site) == {}
 
 
@@ -363,9 +384,11 @@ def test_a_users_bench_test_passes_from_the_wheel(
 
 
 def test_after_compile_kernels_no_run_compiles_anything(ros_env: dict[str, str], tmp_path: Path) -> None:
-    """What scripts/setup.sh does last: afterwards neither engine nor any node adds a kernel to numba's cache."""
+    """Where numba compiles the kernels (no compiled module), `compile_kernels` does it at once:
+    afterwards neither engine nor any node adds a kernel to numba's cache."""
     source = _copy_checkout(tmp_path / 'source')
-    env = {**ros_env, 'PYTHONPATH': str(source), 'HOME': str(tmp_path)}
+    # the checkout on PYTHONPATH, not built: numba's JIT serves (the fallback of any install)
+    env = {**ros_env, 'PYTHONPATH': str(source), 'HOME': str(tmp_path), 'PIEZO_BENCH_KERNELS': 'jit'}
     python = [sys.executable, '-c']
     _run([*python, 'from piezo_bench.core import compile_kernels; compile_kernels()'], cwd=source, env=env)
     cache = source / PACKAGE / 'core' / '__pycache__'

@@ -11,7 +11,7 @@ from ..core.errors import ParameterError
 from ..core.params import CircuitParams, DaqParams, LoadParams, RoadParams, TransducerParams
 from ..core.utm import Excitation, ProfileExcitation, SineExcitation, StepExcitation
 
-if TYPE_CHECKING:  # the engines load numba and scipy: only when a run needs them
+if TYPE_CHECKING:  # the engines load their kernels: only when a run needs them
     from ..core.engine import SimulationResult
     from ..core.road import ProfileRoad
 from ..csvio import read_columns

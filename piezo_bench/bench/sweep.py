@@ -4,8 +4,7 @@ Each cell is `run_inprocess` of its `RunConfig`, the function ``run --engine inp
 calls, so a row equals that command's report bit for bit. The cells go to the workers in
 batches (a task of a few cells costs the scheduler ~2 ms, a 60 s road ~55 ms to run). A
 worker is one process for the whole study: it imports the engines and loads their compiled
-kernels (numba's cache, made at set-up) once, when the sweep starts, and keeps them warm
-for every cell after.
+kernels once, when the sweep starts, and keeps them warm for every cell after.
 
 The client writes each finished batch as one Parquet file under ``DIR`` (written aside and
 renamed, so a file is whole or absent): a study stopped by Ctrl-C, a lost worker or a crash
@@ -260,7 +259,7 @@ def run_cells(cells: Sequence[Cell], outputs: tuple[str, ...] | None = None) -> 
 
 
 def _load_kernels() -> None:
-    """Import the engines and load their compiled kernels (numba's cache: nothing is compiled)."""
+    """Import the engines and load their compiled kernels (compiled at install, or numba's cache)."""
     from ..core.stepping import compile_kernels
 
     compile_kernels()

@@ -1,4 +1,7 @@
-"""Compiled inner loops (numba). Pure functions of arrays; every model builds on these.
+"""Compiled inner loops (numba's sources). Pure functions of arrays; every model builds on these.
+
+Import them from `piezo_bench.core.kernels`, which loads these ahead-of-time compiled when
+the install built them, and compiles them with numba at first use otherwise.
 
 The augmented state of a step is ``z = [s, u_known, v_h, du_known, dv_h]`` (see
 `piezo_bench.core.linear`): ``ns`` plant states, ``nk`` known inputs with their slopes, and
@@ -12,6 +15,23 @@ import math
 
 import numpy as np
 from numba import njit
+
+from ._circuit_codes import (
+    ACTION_BURST,
+    ACTION_DUMP,
+    ACTION_NONE,
+    ACTION_TRANSFER,
+    CC_BATTERY,
+    CC_BURST_J,
+    CC_EFFICIENCY,
+    CC_INDUCTANCE,
+    CC_KIND,
+    CC_MIN_SWING,
+    CC_STORAGE_F,
+    KIND_BRIDGE,
+    KIND_SSHI_PARALLEL,
+    KIND_SSHI_SERIES,
+)
 
 __all__ = [
     'filter_df2t',
@@ -252,14 +272,6 @@ def run_steps(
 # in the next mode. Guard actions: >= 0 the next mode; ACTION_TRANSFER (SECE: the inductor's
 # energy goes to storage, then mode 0); ACTION_BURST (the sensor node wakes).
 
-ACTION_NONE = -1
-ACTION_TRANSFER = -2
-ACTION_BURST = -3
-ACTION_DUMP = -4  # a lossless discharge to v_p = 0 (SSHI with gamma = 0): the switch takes 1/2 L i^2
-#: ``circuit_constants`` layout (float64 array handed to the kernel).
-CC_INDUCTANCE, CC_EFFICIENCY, CC_STORAGE_F, CC_BURST_J, CC_BATTERY, CC_MIN_SWING, CC_KIND = range(7)
-#: ``CC_KIND`` values: how a switching instant starts a ring.
-KIND_BRIDGE, KIND_SSHI_PARALLEL, KIND_SSHI_SERIES, KIND_SECE = range(4)
 #: After the bridge closes (or the sensor drains the storage under it) the segments start at
 #: ``H / 2^REFINE_LEVEL`` and double, one level per segment, up to the mode's own length.
 REFINE_LEVEL = 14

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ._kernels import (
+from ._circuit_codes import (
     ACTION_BURST,
     ACTION_DUMP,
     ACTION_NONE,
@@ -49,9 +49,9 @@ from ._kernels import (
     KIND_SECE,
     KIND_SSHI_PARALLEL,
     KIND_SSHI_SERIES,
-    run_circuit_steps,
 )
 from .errors import ParameterError, require_positive
+from .kernels import run_circuit_steps
 from .linear import FohSystem, discretise_foh, expm
 from .params import CIRCUITS, DC_LOADS, CircuitParams, TransducerParams
 from .stepping import CoupledModel, StepFrame, checked_known, concatenate_frames

@@ -3,10 +3,9 @@
 The same arithmetic as ``scipy.signal.butter``, ``lfilter_zi`` and ``lfilter``, written out
 so that neither the DAQ node nor the in-process engine imports scipy.signal (~0.9 s of CPU
 at start-up). Frames of a node (100 samples) run through a plain loop; long arrays (the
-in-process engine's whole run) through the same loop compiled (numba, which the engine has
-loaded anyway). Both perform scipy's ``lfilter``'s operations in its order: all three give
-the same bits, and a test holds them to it, so a run filtered frame by frame equals the
-one-shot run exactly.
+in-process engine's whole run) through the same loop compiled (`piezo_bench.core.kernels`).
+Both perform scipy's ``lfilter``'s operations in its order: all three give the same bits,
+and a test holds them to it, so a run filtered frame by frame equals the one-shot run exactly.
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ __all__ = ['butterworth_lowpass', 'filter_df2t', 'frequency_response', 'step_ste
 
 FloatArray = NDArray[np.float64]
 
-#: From this many samples on the compiled loop is worth numba's import (a node never needs it).
+#: From this many samples on the compiled loop is worth loading the kernels (a node never needs it).
 COMPILED_FROM_SAMPLES = 2000
 
 
@@ -61,7 +60,7 @@ def filter_df2t(b: FloatArray, a: FloatArray, x: FloatArray, state: FloatArray) 
     """Filter ``x`` from ``state``; return the output and the new state (``a[0]`` must be 1)."""
     x = np.asarray(x, dtype=np.float64)
     if x.size >= COMPILED_FROM_SAMPLES:
-        from ._kernels import filter_df2t as compiled
+        from .kernels import filter_df2t as compiled
 
         y, new_state = compiled(
             np.ascontiguousarray(b, dtype=np.float64),

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ._kernels import run_steps
 from .errors import ParameterError
+from .kernels import run_steps
 from .linear import FohSystem, discretise_foh
 from .params import HysteresisParams, TransducerParams
 
@@ -226,11 +226,12 @@ def checked_known(known: FloatArray, names: tuple[str, ...], first_index: int) -
 
 
 def warm_up_kernels() -> None:
-    """Load the compiled stepping kernel now.
+    """Run the stepping kernel once now.
 
-    numba loads a cached kernel at its first call (~0.3 s of CPU, most of it numba's own
-    set-up); a node calls this at start-up so that the cost does not stall its first frame.
-    Every model steps through the same kernel signature, so one small model serves all.
+    The kernels compiled at install load in about a millisecond; numba's JIT (the fallback,
+    `piezo_bench.core.kernels`) loads a cached kernel at its first call (~0.3 s of CPU). A
+    node calls this at start-up so that neither stalls its first frame. Every model steps
+    through the same kernel signature, so one small model serves all.
     """
     from .params import TransducerParams
     from .transducer import build_force_driven_model
@@ -239,14 +240,16 @@ def warm_up_kernels() -> None:
 
 
 def compile_kernels() -> None:
-    """Compile (or load from numba's cache) every kernel the engines and the nodes use.
+    """Call every kernel the engines and the nodes use, with the types every later run does.
 
-    The README's set-up runs it once, so that a user's first run compiles nothing: short
-    runs of both engines, the UTM's step and sine and a road, call each kernel with the
-    types every later run does (a test checks that a node bench run adds no cache file).
+    Where the kernels were compiled at install (`piezo_bench.core.kernels`) this only loads
+    them. Where numba's JIT serves (the checkout on ``sys.path``, an install built without
+    numba.pycc) it compiles them into numba's cache at once, so that a user's first run
+    compiles nothing (a test checks that no node or engine run adds a cache file after it):
+    short runs of both engines, the UTM's step and sine and a road.
     """
-    from ._kernels import filter_df2t
     from .engine import simulate_road, simulate_road_split, simulate_utm
+    from .kernels import filter_df2t
     from .params import CircuitParams
     from .utm import SineExcitation, StepExcitation
 

@@ -44,7 +44,7 @@ class QuarterCarNode(BenchNode):
         self.subscribe_frames('/road/height', self._on_road, polled=True)
         self.subscribe_frames('/stack/motion', self._on_motion)
         self.create_subscription(Float64MultiArray, '/stack/law', self._on_law, topic_qos('/stack/law'))
-        warm_up_kernels()  # numba's cache load belongs to start-up, not to the first frame
+        warm_up_kernels()  # loading the kernels belongs to start-up, not to the first frame
 
     def _on_law(self, msg: Float64MultiArray) -> None:
         law = decode(msg)

@@ -83,7 +83,7 @@ class TransducerNode(BenchNode):
         self.subscribe_frames('/stack/force', self._on_force)
         if self.check_load_current:
             self.subscribe_frames('/load/current', self._on_current, polled=True)  # a check: nothing waits on it
-        warm_up_kernels()  # numba's cache load belongs to start-up, not to the first frame
+        warm_up_kernels()  # loading the kernels belongs to start-up, not to the first frame
 
     def _on_law(self, msg: String) -> None:
         try:

@@ -1,0 +1,29 @@
+"""The integer codes the circuits' kernel and its Python side share (no numba: `circuits` and
+the compiled kernels read them alike). See `_kernels`' interface-circuits section."""
+
+__all__ = [
+    'ACTION_BURST',
+    'ACTION_DUMP',
+    'ACTION_NONE',
+    'ACTION_TRANSFER',
+    'CC_BATTERY',
+    'CC_BURST_J',
+    'CC_EFFICIENCY',
+    'CC_INDUCTANCE',
+    'CC_KIND',
+    'CC_MIN_SWING',
+    'CC_STORAGE_F',
+    'KIND_BRIDGE',
+    'KIND_SECE',
+    'KIND_SSHI_PARALLEL',
+    'KIND_SSHI_SERIES',
+]
+
+ACTION_NONE = -1
+ACTION_TRANSFER = -2
+ACTION_BURST = -3
+ACTION_DUMP = -4  # a lossless discharge to v_p = 0 (SSHI with gamma = 0): the switch takes 1/2 L i^2
+#: ``circuit_constants`` layout (float64 array handed to the kernel).
+CC_INDUCTANCE, CC_EFFICIENCY, CC_STORAGE_F, CC_BURST_J, CC_BATTERY, CC_MIN_SWING, CC_KIND = range(7)
+#: ``CC_KIND`` values: how a switching instant starts a ring.
+KIND_BRIDGE, KIND_SSHI_PARALLEL, KIND_SSHI_SERIES, KIND_SECE = range(4)
