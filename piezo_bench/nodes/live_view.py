@@ -46,10 +46,14 @@ from .lifecycle import run_node
 from .parameters import NodeStartupError, declare_parameter
 from .qos import qos_profile, topic_qos
 
-__all__ = ['TIME_PERIOD_S', 'LiveView', 'LiveViewNode', 'declare_live_view', 'main']
+__all__ = ['MAX_RATE_HZ', 'TIME_PERIOD_S', 'LiveView', 'LiveViewNode', 'declare_live_view', 'main']
 
 #: Least wall time between two time broadcasts [s]: a viewer's clock needs no more than 20 a second.
 TIME_PERIOD_S = 0.05
+#: Most messages a channel sends per second of wall time, by default: the display rate of a
+#: real-time run, which is therefore never thinned (each message costs the view ~60 us in
+#: the SDK's ``log``, and the client as much again; a faster run shows fewer points).
+MAX_RATE_HZ = DEFAULT_DISPLAY_RATE_HZ
 
 
 def declare_live_view(node: BenchNode, prefix: str = '') -> LiveView:
@@ -65,7 +69,7 @@ def declare_live_view(node: BenchNode, prefix: str = '') -> LiveView:
         declare('display_rate_hz', DEFAULT_DISPLAY_RATE_HZ, 'samples shown per second of sim time', (0.1, 1e6))
     )
     max_rate_hz = float(
-        declare('max_rate_hz', 100.0, 'most messages a channel sends per second of wall time', (1.0, 1e6))
+        declare('max_rate_hz', MAX_RATE_HZ, 'most messages a channel sends per second of wall time', (1.0, 1e6))
     )
     topics = [str(t) for t in declare('topics', list(DEFAULT_TOPICS), 'frame topics to show')]
     try:
