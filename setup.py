@@ -1,5 +1,6 @@
 """ament_python build of piezo_bench (colcon) and plain pip install."""
 
+import shutil
 import sys
 from glob import glob
 from pathlib import Path
@@ -22,9 +23,19 @@ class BuildExtWithKernels(build_ext):
             return
         sys.path.insert(0, str(Path(__file__).resolve().parent))  # this source tree's piezo_bench
         try:
-            from piezo_bench.core._ahead_of_time import compile_kernels_module
+            from piezo_bench.core._ahead_of_time import compile_kernels_module, is_current
 
-            compile_kernels_module(Path(self.get_ext_fullpath(ext.name)).resolve())
+            target = Path(self.get_ext_fullpath(ext.name)).resolve()
+            # the module an earlier build left in this tree (the editable set-up builds in a
+            # temporary folder and copies it here): if it holds these sources, it is reused
+            in_tree = Path(__file__).resolve().parent.joinpath(*ext.name.split('.')[:-1], target.name)
+            if is_current(target):
+                pass
+            elif in_tree != target and is_current(in_tree):
+                target.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(in_tree, target)
+            else:
+                compile_kernels_module(target)
         except Exception as error:  # any failure leaves the JIT, which still works
             print(
                 f'piezo_bench: warning: kernels not compiled at install ({error}); numba compiles them at first use',

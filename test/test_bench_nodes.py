@@ -167,7 +167,8 @@ def test_a_node_that_stops_itself_mid_run_is_named_with_its_own_words(ros_env: d
         runner.run()
     message = str(failure.value)
     assert message.startswith('node daq')
-    assert message.splitlines()[-1] == 'daq: error: frames arrive at 1000.0 Hz, the DAQ samples at 500.0 Hz'
+    assert message.endswith(': daq: error: frames arrive at 1000.0 Hz, the DAQ samples at 500.0 Hz')
+    assert '\n' not in message  # the node said why in one line: the runner's error is one line
     assert 'File "' not in message
 
 

@@ -104,7 +104,8 @@ def test_a_bad_parameter_in_the_composed_process_names_its_node(ros_env: dict[st
     message = str(failure.value)
     assert message.startswith('the composed process (nodes utm, transducer, harvester, daq, efficiency_monitor)')
     assert 'status 2' in message
-    assert message.splitlines()[-1].startswith('daq: error: ')
+    assert '\n' not in message
+    assert ': daq: error: ' in message
     assert 'filter_cutoff_hz' in message
 
 
@@ -115,7 +116,7 @@ def test_a_component_that_stops_itself_mid_run_is_named_with_its_own_words(
     overrides['daq'] = {'sample_rate_hz': 500.0}
     with pytest.raises(BenchError) as failure:
         _composed_runner(tmp_path, overrides, 21).run()
-    assert str(failure.value).splitlines()[-1] == 'daq: error: frames arrive at 1000.0 Hz, the DAQ samples at 500.0 Hz'
+    assert str(failure.value).endswith(': daq: error: frames arrive at 1000.0 Hz, the DAQ samples at 500.0 Hz')
 
 
 def test_interrupting_a_composed_run_closes_its_bag_and_leaves_no_process(
@@ -193,6 +194,7 @@ def test_the_parameters_file_keeps_every_type(tmp_path: Path) -> None:
     from piezo_bench.bench.processes import write_parameters_file
 
     values = {'a': 'true', 'b': '1e5', 'c': '', 'road.seed': 3, 'road.speed': 13.9, 'on': False, 'sinks': ['x', 'y']}
+    values |= {'live': True, 'live.port': 8765}  # a parameter that is also a prefix: dotted keys
     text = write_parameters_file(tmp_path / 'p.yaml', {'node': values}).read_text()
     read = yaml.safe_load(text)['node']['ros__parameters']
     assert read == {
@@ -202,6 +204,8 @@ def test_the_parameters_file_keeps_every_type(tmp_path: Path) -> None:
         'road': {'seed': 3, 'speed': 13.9},
         'on': False,
         'sinks': ['x', 'y'],
+        'live': True,
+        'live.port': 8765,
     }
     assert "'1e5'" in text
     assert "'true'" in text

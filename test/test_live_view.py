@@ -69,12 +69,15 @@ async def _watch(port: int, keep: int | None = None) -> dict[str, Any]:
     return seen
 
 
-def test_a_client_sees_the_run_live_with_the_bags_values(ros_env: dict[str, str], tmp_path: Path) -> None:
+@pytest.mark.parametrize('engine', ['nodes', 'composed'])
+def test_a_client_sees_the_run_live_with_the_bags_values(ros_env: dict[str, str], tmp_path: Path, engine: str) -> None:
+    """The recorder serves the view: its own process (nodes), or a component of the one process."""
     port = _free_port()
     bag = tmp_path / 'bag'
     # paced to the wall clock: the client subscribes while the run goes, however late it
     # connects on a loaded machine (unpaced, 5 s of road can pass before it has subscribed)
     args = ('--duration-s', '5', '--real-time', '--live', '--live-port', str(port), '--bag', str(bag))
+    args += ('--engine', engine)
     run = _cli('run', 'road', *args, env=ros_env)
     seen = asyncio.run(_watch(port))
     out, err = run.communicate(timeout=120)
@@ -141,11 +144,15 @@ def test_the_foxglove_export_reads_back_crc_checked(ros_env: dict[str, str], tmp
     assert counts['/efficiency/report'] == 1
 
 
-def _one_line_error(proc: subprocess.Popen[str]) -> str:
+def _one_line_error(proc: subprocess.Popen[str], *, alone: bool = True) -> str:
+    """The error line of a command that failed with status 2; ``alone``: it is all of stderr
+    (a node's own stderr also holds its ROS log lines)."""
     _, err = proc.communicate(timeout=120)
     lines = [line for line in err.splitlines() if ': error: ' in line]
     assert proc.returncode == 2, err
     assert 'Traceback' not in err, err
+    if alone:
+        assert err.strip().splitlines() == lines[-1:], err
     return lines[-1]
 
 
@@ -154,13 +161,18 @@ def test_bad_input_is_named(ros_env: dict[str, str], tmp_path: Path) -> None:
         taken.bind(('127.0.0.1', 0))
         taken.listen()
         port = taken.getsockname()[1]
-        line = _one_line_error(_cli('run', 'utm', '--duration-s', '1', '--live', '--live-port', str(port), env=ros_env))
-        assert f'cannot serve the live view on 127.0.0.1:{port}' in line, line
+        busy = ('run', 'utm', '--duration-s', '1', '--live', '--live-port', str(port))
+        bag = ('--bag', str(tmp_path / 'busy'))
+        for host, extra in (('live_view', ()), ('recorder', bag), ('composed', ('--engine', 'composed', *bag))):
+            line = _one_line_error(_cli(*busy, *extra, env=ros_env))
+            assert line.startswith(f'piezo-bench: error: node {host} (pid ') or host == 'composed', line
+            assert f'cannot serve the live view on 127.0.0.1:{port}' in line, line
     node = subprocess.Popen(
         [sys.executable, '-m', 'piezo_bench.nodes.live_view', '--ros-args', '-p', 'topics:=[/stack/force,/nope]'],
         env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    assert _one_line_error(node) == 'live_view: error: parameter topics: not frame topics of the bench: /nope'
+    line = _one_line_error(node, alone=False)
+    assert line == 'live_view: error: parameter topics: not frame topics of the bench: /nope'
     from piezo_bench.bag import SplitBagWriter
 
     empty = SplitBagWriter(tmp_path / 'empty')

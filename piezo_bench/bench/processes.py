@@ -54,13 +54,18 @@ def composed_command(names: list[str], params_files: list[Path]) -> list[str]:
 
 def write_parameters_file(path: Path, parameters: dict[str, dict[str, Any]]) -> Path:
     """A ROS 2 parameters file with one section per node: ``{node: {name: value}}``, dotted
-    names nested as the file's layout has them (``road.seed`` under ``road:``)."""
+    names nested as the file's layout has them (``road.seed`` under ``road:``), except under
+    a name that is a parameter itself (the recorder's ``live`` and ``live.port``): there the
+    dotted name is the key, which ROS reads as the same parameter."""
     import yaml
 
     def nested(flat: dict[str, Any]) -> dict[str, Any]:
         out: dict[str, Any] = {}
         for key, value in flat.items():
             *parents, leaf = key.split('.')
+            if any('.'.join(parents[: k + 1]) in flat for k in range(len(parents))):
+                out[key] = list(value) if isinstance(value, tuple) else value
+                continue
             level = out
             for part in parents:
                 level = level.setdefault(part, {})

@@ -325,15 +325,19 @@ class BenchRunner:
         ]
         failed = {name: code for name, code in codes.items() if code not in (0, None) and name not in hung}
         warnings += [
-            f'node {name} ({"exited with status " + str(failed.get(name)) if name in failed else "ended"}) '
-            f'stopped watching; the run does not depend on it:\n{self._node(name).log_tail()}'
+            _with_tail(
+                f'node {name} ({"exited with status " + str(failed.get(name)) if name in failed else "ended"}) '
+                'stopped watching; the run does not depend on it',
+                self._node(name).log_tail(),
+            )
             for name in OBSERVERS
             if name in failed or name in self._observers_lost
         ]
         bad = {name: code for name, code in failed.items() if name not in OBSERVERS}
         if bad:
             name, code = next(iter(bad.items()))
-            msg = f'{self._node(name).label} exited with status {code} at shutdown:\n{self._node(name).log_tail()}'
+            node = self._node(name)
+            msg = _with_tail(f'{node.label} exited with status {code} at shutdown', node.log_tail())
             raise BenchError(msg)
         return RunOutcome(
             report=report,
@@ -358,8 +362,7 @@ class BenchRunner:
                     self._observers_lost.append(node.name)
                 continue
             if code is not None:
-                tail = node.log_tail()
-                msg = f'{node.label} (pid {node.pid}) exited with status {code}' + (f':\n{tail}' if tail else '')
+                msg = _with_tail(f'{node.label} (pid {node.pid}) exited with status {code}', node.log_tail())
                 raise BenchError(msg)
 
     def _check_externals(self, monitor: BenchGraph) -> None:
@@ -453,6 +456,14 @@ class BenchRunner:
         for node in self.nodes:
             codes[node.name] = node.stop()
         return codes
+
+
+def _with_tail(head: str, tail: str) -> str:
+    """``head: tail`` on one line where the node said why in one line of its own, else the
+    last lines of its log under ``head``."""
+    if not tail:
+        return head
+    return f'{head}: {tail}' if '\n' not in tail else f'{head}:\n{tail}'
 
 
 def _difference(end: float | None, start: float | None) -> float | None:

@@ -15,7 +15,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-__all__ = ['MODULE', 'SIGNATURES', 'compile_kernels_module']
+__all__ = ['MODULE', 'SIGNATURES', 'compile_kernels_module', 'is_current']
 
 #: The extension's import name, inside ``piezo_bench.core``.
 MODULE = '_compiled_kernels'
@@ -36,6 +36,23 @@ SIGNATURES = {
     ),
     'filter_df2t': f'UniTuple({_F1}, 2)({_F1}, {_F1}, {_F1}, {_F1})',
 }
+
+
+def is_current(built: Path) -> bool:
+    """Was the module at ``built`` compiled from the sources beside this file (a re-install)?"""
+    import importlib.util
+
+    from .kernels import kernel_sources_crc
+
+    spec = importlib.util.spec_from_file_location(f'{__package__}.{MODULE}', built)
+    if not built.is_file() or spec is None or spec.loader is None:
+        return False
+    try:
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return bool(module.sources_crc() == kernel_sources_crc())
+    except (ImportError, AttributeError):
+        return False
 
 
 def compile_kernels_module(output: Path) -> None:
