@@ -9,7 +9,10 @@ start-up (processes, imports, discovery), the runner's whole run, and the whole
 ``piezo-bench run road --bag`` command as a user types it (interpreter start to exit).
 
 The start-up floor: 6 (7) bare rclpy processes (import rclpy, create one node, exit) started
-at once, against the bench's start-up of 6 nodes (6 and the recorder).
+at once, against the bench's start-up of 6 nodes (6 and the recorder). The bench forks its
+node processes from one interpreter that has imported their modules
+(`piezo_bench.bench.forkserver`); two more cases start each node by its command instead
+(``python -m piezo_bench.nodes.NAME``, as ``ros2 run`` does), for comparison.
 
 A third case runs the plain bench beside an idle reader: one more process that subscribes
 to the eight frame topics with the recorder's QoS and never takes a message. What it adds
@@ -42,7 +45,13 @@ from piezo_bench.core import RoadParams, simulate_road, simulate_road_split
 
 
 def _node_run(
-    config: RunConfig, bag: Path | None, domain: int, cpu: dict[str, list[float]], *, composed: bool = False
+    config: RunConfig,
+    bag: Path | None,
+    domain: int,
+    cpu: dict[str, list[float]],
+    *,
+    composed: bool = False,
+    fork: bool = True,
 ) -> tuple[float, ...]:
     """One run: (run, start-up, runner total) wall times; each process's CPU per frame into ``cpu``."""
     started = time.monotonic()
@@ -53,6 +62,7 @@ def _node_run(
         domain_id=domain,
         total_frames=config.total_frames(),
         composed=composed,
+        fork_nodes=fork,
     ).run()
     for warning in outcome.warnings:  # a node's teardown watchdog adds its 2 s to this run
         print(f'warning: {warning}', file=sys.stderr)
@@ -155,6 +165,8 @@ def main() -> None:
         ('recorded', 'node bench, 6 nodes + recorder'),
         ('composed', 'composed bench, 6 nodes'),
         ('composed_recorded', 'composed bench, 6 nodes + recorder'),
+        ('exec', 'node bench, 6 nodes, each by its command'),
+        ('exec_recorded', 'node bench, 6 + recorder, by commands'),
     )
     runs: dict[str, list[tuple[float, ...]]] = {key: [] for key, _ in cases}
     cpu: dict[str, dict[str, list[float]]] = {key: {} for key, _ in cases}
@@ -166,11 +178,12 @@ def main() -> None:
             floors[n].append(_bare_rclpy(n, 149))
         composed_floor.append(_bare_rclpy(1, 149, _BARE_NODE_AND_KERNELS))
         for j, (key, _) in enumerate(cases):
-            domain = 150 + 6 * i + j
+            domain = 150 + 10 * i + j
             bag = work / f'bag_{key}_{i}' if key.endswith('recorded') else None
+            kind = {'composed': key.startswith('composed'), 'fork': not key.startswith('exec')}
             with _idle_reader(domain) if key == 'idle' else contextlib.nullcontext():
-                runs[key].append(_node_run(config, bag, domain, cpu[key], composed=key.startswith('composed')))
-        commands.append(_cli_run(duration, work / f'cli_{i}', 150 + 6 * i + 5))
+                runs[key].append(_node_run(config, bag, domain, cpu[key], **kind))
+        commands.append(_cli_run(duration, work / f'cli_{i}', 150 + 10 * i + 9))
     for key, label in cases:
         run_wall, startup, total = (statistics.median(x) for x in zip(*runs[key], strict=True))
         rows.append((label, run_wall, startup, total))
@@ -198,6 +211,10 @@ def main() -> None:
     print(
         f"  the bench's start-up against it: 6 nodes {rows[0][2] / floor6:.2f}x, "
         f'6 + recorder {rows[2][2] / floor7:.2f}x (target <= 1.2)'
+    )
+    print(
+        f'  each node started by its command instead: 6 nodes {rows[5][2] / floor6:.2f}x, '
+        f'6 + recorder {rows[6][2] / floor7:.2f}x'
     )
     floor1 = statistics.median(composed_floor)
     print(f'composed start-up floor: one bare rclpy process that loads the kernels {floor1:.2f} s')

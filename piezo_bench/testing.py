@@ -160,8 +160,11 @@ class Bench:
         return proc
 
     def pids(self) -> list[int]:
-        """Every process started for this test so far: the runs' nodes and `start`'s."""
-        return [p.pid for p in self.processes] + [n.pid for r in self.runners for n in r.nodes if n.process]
+        """Every process started for this test so far: the runs' nodes (and the server they were
+        forked from) and `start`'s."""
+        nodes = [n.pid for r in self.runners for n in r.nodes if n.process]
+        servers = [r.fork_server_pid for r in self.runners if r.fork_server_pid is not None]
+        return [p.pid for p in self.processes] + nodes + servers
 
     # topics -----------------------------------------------------------------------------
     def _rclpy_node(self) -> Any:

@@ -113,6 +113,6 @@ def test_no_process_is_left_after_a_failing_test(tmp_path: Path) -> None:
     )  # fmt: skip
     assert done.returncode == 1, done.stdout[-2000:]
     started = [int(p) for p in pids.read_text().split()]
-    assert len(started) >= 7  # six nodes and the test's own process
+    assert len(started) >= 8  # six nodes, the server they were forked from and the test's own process
     alive = [pid for pid in started if Path(f'/proc/{pid}').exists()]
     assert alive == []

@@ -1,8 +1,9 @@
 """The node processes of a bench run: how a node is started, watched and stopped.
 
 `node_command` says how a node starts here (this interpreter, the node module, its ROS
-arguments); `NodeProcess` is one started node with its log file, its CPU time from
-``/proc`` and a stop that escalates SIGINT, SIGTERM, SIGKILL, to its own PID only.
+arguments); `NodeProcess` is one started node (by its command, or forked from a preloaded
+interpreter, `piezo_bench.bench.forkserver`) with its log file, its CPU time from ``/proc``
+and a stop that escalates SIGINT, SIGTERM, SIGKILL, to its own PID only.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
+
+from .forkserver import ForkedProcess, ForkServer
 
 __all__ = ['NodeProcess', 'composed_command', 'node_command', 'param_text', 'write_parameters_file']
 
@@ -91,7 +94,7 @@ class NodeProcess:
     command: list[str]
     log_path: Path
     hosts: tuple[str, ...] = ()  # the nodes this process runs: (name,) unless given
-    process: subprocess.Popen[bytes] | None = None
+    process: subprocess.Popen[bytes] | ForkedProcess | None = None
     _log: IO[bytes] | None = field(default=None, repr=False)
     _interrupted: bool = field(default=False, repr=False)
 
@@ -105,7 +108,18 @@ class NodeProcess:
             return f'node {self.name}'
         return f'the {self.name} process (nodes {", ".join(self.hosts)})'
 
-    def start(self, env: dict[str, str]) -> None:
+    @property
+    def module(self) -> str | None:
+        """The node module the command runs with this interpreter (``-m piezo_bench...``), if it does."""
+        if self.command[:2] == [sys.executable, '-m'] and self.command[2].startswith('piezo_bench.nodes.'):
+            return self.command[2]
+        return None
+
+    def start(self, env: dict[str, str], server: ForkServer | None = None) -> None:
+        """Start the command, or fork its node module from ``server`` (the same process, sooner)."""
+        if server is not None and self.module is not None:
+            self.process = server.spawn(self.module, self.command[3:], self.log_path)
+            return
         self._log = self.log_path.open('wb')
         self.process = subprocess.Popen(
             self.command, env=env, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL

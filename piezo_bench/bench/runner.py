@@ -1,7 +1,8 @@
 """The node bench: start every node as its own process, run, watch, collect, stop.
 
-The runner starts the node executables in a private ROS domain (localhost discovery only),
-with the scenario's YAML file and ``-p`` overrides, waits until every node reports that its
+The runner starts the node processes in a private ROS domain (localhost discovery only),
+with the scenario's YAML file and ``-p`` overrides (each node's command, run by a child
+forked from one preloaded interpreter, `piezo_bench.bench.forkserver`), waits until every node reports that its
 inputs and outputs are matched, gives the source the go signal, and then watches: a node
 that exits, or a frame flow that stops for ``timeout_s``, ends the run with the culprit
 named. The efficiency monitor's final report ends it normally; every node then gets
@@ -28,6 +29,7 @@ from ..contract import TOPICS, frame_topics_of
 from ..foxglove_view import CIRCUIT_TOPICS, DEFAULT_TOPICS
 from ..frames import CREDIT_WINDOW_FRAMES
 from ..share import config_dir, share_file
+from .forkserver import ForkServer
 from .processes import NodeProcess, composed_command, node_command, param_text, write_parameters_file
 
 if TYPE_CHECKING:  # rclpy loads when a run starts, not with the CLI
@@ -87,6 +89,7 @@ class BenchRunner:
         frame_size: int = 100,
         sample_rate_hz: float = 1000.0,
         composed: bool = False,
+        fork_nodes: bool = True,
     ) -> None:
         if scenario not in PIPELINES:
             msg = f'unknown scenario {scenario!r}'
@@ -124,6 +127,11 @@ class BenchRunner:
         # an interface circuit on the leads publishes its topics (the recorder credits them)
         self.with_circuit = overrides.get('harvester', {}).get('circuit', 'resistive') != 'resistive'
         self.nodes: list[NodeProcess] = []
+        # the node processes forked from one preloaded interpreter (`forkserver`), not each
+        # started by its command: the same processes, without each one's interpreter start-up
+        self.fork_nodes = fork_nodes
+        self._server: ForkServer | None = None
+        self.fork_server_pid: int | None = None  # its PID, once started
         self.started_at: float | None = None  # when the source got the go signal
         self._observers_lost: list[str] = []  # observer nodes that ended before the run did
         self._stop_signal: int | None = None
@@ -236,6 +244,16 @@ class BenchRunner:
             out.append(NodeProcess(name, command, self.log_dir / f'{name}.log'))
         return out
 
+    def _fork_server(self, env: dict[str, str]) -> ForkServer | None:
+        """The preloaded interpreter the node processes are forked from (`forkserver`), when
+        several of them run a node module of this package; none to start one process."""
+        modules = [node.module for node in self.nodes if node.module is not None]
+        if not self.fork_nodes or len(modules) < 2:
+            return None
+        self._server = ForkServer(sorted(set(modules)), env, self.log_dir / 'forkserver.log')
+        self.fork_server_pid = self._server.process.pid
+        return self._server
+
     def _hosted(self) -> list[str]:
         """Every node the started processes run, in the processes' order."""
         return [name for process in self.nodes for name in process.hosts]
@@ -292,8 +310,12 @@ class BenchRunner:
         self.nodes = self._commands()
         monitor: BenchGraph | None = None
         try:
+            server = self._fork_server(env)
             for node in self.nodes:
-                node.start(env)
+                try:
+                    node.start(env, server)
+                except OSError as exc:
+                    raise BenchError(f'cannot start {node.label}: {exc}') from None
                 self._check_stop()
             from .graph import BenchGraph
 
@@ -455,6 +477,9 @@ class BenchRunner:
             node.interrupt()
         for node in self.nodes:
             codes[node.name] = node.stop()
+        if self._server is not None:
+            self._server.close()
+            self._server = None
         return codes
 
 

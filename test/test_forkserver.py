@@ -1,0 +1,94 @@
+"""The node processes forked from one preloaded interpreter (`piezo_bench.bench.forkserver`):
+each its own process with its log, signals and exit status, and a bench that computes what
+the bench of nodes started by their commands does."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from piezo_bench.bench.forkserver import ForkServer
+from piezo_bench.bench.runner import BenchRunner
+from piezo_bench.bench.scenario import RunConfig
+
+
+def _parent(pid: int) -> int:
+    return int(Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[1])
+
+
+def _wait_for_text(path: Path, text: str, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if path.is_file() and text in path.read_text(errors='replace'):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f'{path} never said {text!r}: {path.read_text() if path.is_file() else "no log"}')
+
+
+def test_a_forked_node_is_a_process_of_its_own(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """Its own PID (a child of the server), its own log, SIGINT ends it cleanly, its status comes back."""
+    server = ForkServer(['piezo_bench.nodes.harvester'], ros_env, tmp_path / 'server.log')
+    try:
+        log = tmp_path / 'harvester.log'
+        node = server.spawn('piezo_bench.nodes.harvester', ['--ros-args', '-p', 'load.resistance_ohm:=1000.0'], log)
+        assert node.pid != server.process.pid
+        assert _parent(node.pid) == server.process.pid
+        time.sleep(2.0)  # it starts and runs
+        assert node.poll() is None
+        with pytest.raises(subprocess.TimeoutExpired):
+            node.wait(timeout=0.2)
+        node.send_signal(signal.SIGINT)
+        assert node.wait(timeout=30) == 0
+        assert node.poll() == 0
+        assert 'Traceback' not in log.read_text()
+    finally:
+        server.close()
+    assert server.process.returncode == 0
+
+
+def test_a_forked_node_that_fails_reports_its_status_and_its_words(ros_env: dict[str, str], tmp_path: Path) -> None:
+    server = ForkServer(['piezo_bench.nodes.harvester'], ros_env, tmp_path / 'server.log')
+    try:
+        log = tmp_path / 'bad.log'
+        bad = server.spawn('piezo_bench.nodes.harvester', ['--ros-args', '-p', 'load.resistance_ohm:=-5.0'], log)
+        assert bad.wait(timeout=60) == 2  # a bad parameter (its arguments reached it): its own exit status
+        _wait_for_text(log, 'harvester: error: ')
+        assert 'resistance_ohm' in log.read_text()
+        killed = server.spawn('piezo_bench.nodes.harvester', [], tmp_path / 'killed.log')
+        time.sleep(1.0)
+        killed.kill()
+        assert killed.wait(timeout=30) == -signal.SIGKILL  # as Popen reports a signal
+    finally:
+        server.close()
+
+
+def test_a_server_that_cannot_start_is_one_error_naming_why(ros_env: dict[str, str], tmp_path: Path) -> None:
+    server = ForkServer(['piezo_bench.nodes.no_such_node'], ros_env, tmp_path / 'server.log')
+    try:
+        with pytest.raises(OSError, match=r'the node fork server ended before it started .*No module named'):
+            server.spawn('piezo_bench.nodes.no_such_node', [], tmp_path / 'x.log')
+    finally:
+        server.close()
+
+
+def test_forked_nodes_compute_what_nodes_started_by_their_commands_do(ros_env: dict[str, str], tmp_path: Path) -> None:
+    config = RunConfig(scenario='road', duration_s=5.0, seed=4)
+    reports = {}
+    for fork in (True, False):
+        runner = BenchRunner(
+            config.scenario,
+            config.node_overrides(),
+            domain_id=int(ros_env['ROS_DOMAIN_ID']),
+            log_dir=tmp_path / f'fork_{fork}',
+            total_frames=config.total_frames(),
+            fork_nodes=fork,
+        )
+        reports[fork] = runner.run().report
+        assert (runner.fork_server_pid is not None) == fork
+        assert (tmp_path / f'fork_{fork}' / 'forkserver.log').is_file() == fork
+        assert all((tmp_path / f'fork_{fork}' / f'{node.name}.log').is_file() for node in runner.nodes)
+    assert reports[True] == reports[False]
