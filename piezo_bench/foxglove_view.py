@@ -22,9 +22,12 @@ import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .contract import TOPICS
 from .frames import Frame
+
+FloatArray = NDArray[np.float64]
 
 __all__ = [
     'CIRCUIT_TOPICS',
@@ -35,6 +38,7 @@ __all__ = [
     'REPORT_CHANNEL',
     'HysteresisLoop',
     'decimation',
+    'display_count',
     'efficiency_sample',
     'foxglove_channel',
     'json_schema',
@@ -104,11 +108,17 @@ def _number(value: float) -> str:
 
 def sample_count(frame: Frame, step: int) -> int:
     """How many messages `samples` makes of ``frame`` at ``step``."""
-    return len(range(_first_sample(frame, step), frame.n_samples, step))
+    return display_count(frame.t0_s, frame.period_s, frame.n_samples, step)
 
 
-def _first_sample(frame: Frame, step: int) -> int:
-    first = round(frame.t0_s / frame.period_s) if frame.period_s > 0 else 0
+def display_count(t0_s: float, period_s: float, n_samples: int, step: int) -> int:
+    """How many messages `samples` makes at ``step`` of a frame of ``n_samples`` from ``t0_s``
+    (from its header: the live view decides before it decodes)."""
+    return len(range(_first_index(t0_s, period_s, step), n_samples, step))
+
+
+def _first_index(t0_s: float, period_s: float, step: int) -> int:
+    first = round(t0_s / period_s) if period_s > 0 else 0
     return (-first) % step
 
 
@@ -117,7 +127,7 @@ def samples(frame: Frame, step: int, limit: int | None = None) -> list[tuple[int
     the run, so that frames of any length keep one grid), the first ``limit`` of them if given.
     The JSON is made here, a sample in one string: a live view of a run 70x faster than real
     time makes thousands a second."""
-    start = _first_sample(frame, step)
+    start = _first_index(frame.t0_s, frame.period_s, step)
     stop = frame.n_samples if limit is None else min(frame.n_samples, start + limit * step)
     keys = [f'"{name}":' for name in frame.channels]
     columns = frame.values[:, start:stop:step].tolist()
@@ -139,14 +149,23 @@ class HysteresisLoop:
     def add(self, voltage: Frame, current: Frame) -> Frame:
         """The loop's frame (``voltage_V``, ``charge_C``) of one pair of frames of the same sequence
         number; frames must come in order (a lost one offsets the charge from there on)."""
+        return self.frame(voltage, self.charge(current))
+
+    def charge(self, current: Frame) -> FloatArray:
+        """Advance the integral by one frame of current; its charge at each sample [C]."""
         i = current.channel('current_A')
-        previous = i[0] if self._last_current is None else self._last_current
         if i.size == 0:
-            return Frame(voltage.sequence, voltage.t0_s, voltage.period_s, ('voltage_V', 'charge_C'), np.zeros((2, 0)))
+            return np.zeros(0)
+        previous = i[0] if self._last_current is None else self._last_current
         charge = self.charge_c + np.cumsum(0.5 * (np.concatenate([[previous], i[:-1]]) + i) * current.period_s)
         self.charge_c, self._last_current = float(charge[-1]), float(i[-1])
-        return Frame(voltage.sequence, voltage.t0_s, voltage.period_s, ('voltage_V', 'charge_C'),
-                     np.vstack([voltage.channel('voltage_V'), charge]))  # fmt: skip
+        return np.asarray(charge, dtype=np.float64)
+
+    @staticmethod
+    def frame(voltage: Frame, charge: FloatArray) -> Frame:
+        """The loop's frame of a voltage frame and the charge `charge` gave for its sequence."""
+        values = np.vstack([voltage.channel('voltage_V'), charge]) if charge.size else np.zeros((2, 0))
+        return Frame(voltage.sequence, voltage.t0_s, voltage.period_s, ('voltage_V', 'charge_C'), values)
 
 
 def efficiency_sample(values: dict[str, str]) -> tuple[int, bytes] | None:

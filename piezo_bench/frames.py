@@ -34,12 +34,14 @@ __all__ = [
     'MAX_DURATION_S',
     'Frame',
     'FrameError',
+    'FrameHeader',
     'FrameJoiner',
     'decode',
     'decode_cdr',
     'encode_cdr',
     'encode_into',
     'frame_header',
+    'frame_info',
 ]
 
 FloatArray = NDArray[np.float64]
@@ -262,6 +264,27 @@ def frame_header(raw: bytes | memoryview) -> tuple[int, float, float]:
     """``(sequence, t0_s, period_s)`` of a serialized frame, without decoding its samples."""
     body, _, _, offset = _cdr_layout(raw)
     return _header(*struct.unpack_from('<3d', body, offset))
+
+
+@dataclass(frozen=True)
+class FrameHeader:
+    """What a serialized frame says of itself without its samples."""
+
+    sequence: int
+    t0_s: float
+    period_s: float
+    n_samples: int
+
+    @property
+    def end_s(self) -> float:
+        """The sim time of its last sample [s]."""
+        return self.t0_s + (self.n_samples - 1) * self.period_s
+
+
+def frame_info(raw: bytes | memoryview) -> FrameHeader:
+    """The header and sample count of a serialized frame, its layout checked, its samples not decoded."""
+    body, _, n_samples, offset = _cdr_layout(raw)
+    return FrameHeader(*_header(*struct.unpack_from('<3d', body, offset)), n_samples)
 
 
 def decode_cdr(raw: bytes | memoryview) -> Frame:

@@ -18,8 +18,10 @@ Either way a viewer that cannot keep up loses display samples, never bench frame
 
 from __future__ import annotations
 
+import functools
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -34,13 +36,13 @@ from ..foxglove_view import (
     REPORT_CHANNEL,
     HysteresisLoop,
     decimation,
+    display_count,
     efficiency_sample,
     foxglove_channel,
-    sample_count,
     samples,
     schemas,
 )
-from ..frames import Frame, decode_cdr
+from ..frames import Frame, FrameHeader, decode_cdr, frame_info
 from .bench_node import BenchNode
 from .lifecycle import run_node
 from .parameters import NodeStartupError, declare_parameter
@@ -104,54 +106,63 @@ class LiveView:
         self._thinning = {name: _Thinning(max_rate_hz) for name in view}
         self.channels = {name: foxglove_channel(name) for name in view}
         self._loop = HysteresisLoop() if HYSTERESIS_CHANNEL in view else None
-        self._pending: dict[str, dict[int, Frame]] = {'/stack/voltage': {}, '/load/current': {}}
+        # the loop's frames by sequence number until their twin comes: header and serialized frame
+        self._pending: dict[str, dict[int, tuple[FrameHeader, bytes]]] = {'/stack/voltage': {}, '/load/current': {}}
         self._latest: dict[str, int] = {}
         self._loop_next = 0
         self._sim_time_ns = 0
         self._time_sent_at = -1e9  # wall clock of the last time broadcast
 
     def frame(self, topic: str, raw: bytes) -> None:
-        """One serialized frame of ``topic`` (one of `topics`)."""
-        frame = decode_cdr(raw)
-        self._log(topic, frame)
-        self._advance_time(frame)
+        """One serialized frame of ``topic`` (one of `topics`). Its header decides what goes
+        out; its samples are decoded only for what does (and the current for the loop's
+        charge): most frames of a fast run show nothing, and cost the view no more than that."""
+        header = frame_info(raw)
+        self._advance_time(header)
+        self._log(topic, header, lambda: decode_cdr(raw))
         if self._loop is not None and topic in self._pending:
-            self._join_loop(topic, frame)
+            self._join_loop(topic, header, raw)
 
-    def _join_loop(self, topic: str, frame: Frame) -> None:
+    def _join_loop(self, topic: str, header: FrameHeader, raw: bytes) -> None:
         assert self._loop is not None
-        self._pending[topic][frame.sequence] = frame
+        self._pending[topic][header.sequence] = (header, raw)
         voltage, current = self._pending['/stack/voltage'], self._pending['/load/current']
-        for sequence in sorted(set(voltage) & set(current)):
+        for sequence in sorted(voltage.keys() & current.keys()):
             if sequence != self._loop_next:
                 self.logger.warning(
                     f'frames {self._loop_next}-{sequence - 1} of /stack/voltage or /load/current did not reach the '
                     "live view (best effort): the hysteresis loop's charge axis is offset from here on"
                 )
             self._loop_next = sequence + 1
-            self._log(HYSTERESIS_CHANNEL, self._loop.add(voltage.pop(sequence), current.pop(sequence)))
-        self._latest[topic] = frame.sequence
+            voltage_header, voltage_raw = voltage.pop(sequence)
+            charge = self._loop.charge(decode_cdr(current.pop(sequence)[1]))  # every frame: the integral
+            loop = functools.partial(_loop_frame, voltage_raw, charge)  # called at once, if at all
+            self._log(HYSTERESIS_CHANNEL, voltage_header, loop)
+        self._latest[topic] = header.sequence
         if len(self._latest) == 2:  # a frame whose twin was lost on the way (best effort) is not waited for
             passed = min(self._latest.values())
             for pending in (voltage, current):
                 for stale in [k for k in pending if k < passed]:
                     del pending[stale]
 
-    def _log(self, name: str, frame: Frame) -> None:
-        """Send a frame's display samples to whoever subscribed the channel, thinned to its budget."""
+    def _log(self, name: str, header: FrameHeader, build: Callable[[], Frame]) -> None:
+        """Send a frame's display samples to whoever subscribed the channel, thinned to its
+        budget; ``build`` makes the frame, called only when a sample of it goes out."""
         channel = self.channels[name].base  # the SDK's own log(): JSON bytes, no re-encoding
         if not channel.has_sinks():
             return  # nobody watches: nothing is built
         thinning = self._thinning[name]
-        step = thinning.step(decimation(frame.period_s, self.display_rate_hz), frame.n_samples)
-        granted = thinning.take(sample_count(frame, step))  # what the budget drops is not built
-        for log_time, message in samples(frame, step, limit=granted):
+        step = thinning.step(decimation(header.period_s, self.display_rate_hz), header.n_samples)
+        granted = thinning.take(display_count(header.t0_s, header.period_s, header.n_samples, step))
+        if granted == 0:
+            return  # what the budget drops is not decoded
+        for log_time, message in samples(build(), step, limit=granted):
             channel.log(message, log_time, None)
 
-    def _advance_time(self, frame: Frame) -> None:
+    def _advance_time(self, header: FrameHeader) -> None:
         """Sim time to the viewer's clock: at most every `TIME_PERIOD_S` of wall time (a frame's
         worth of time messages per frame would double what a client reads), and at the end."""
-        end = round((frame.t0_s + (frame.n_samples - 1) * frame.period_s) * 1e9)
+        end = round(header.end_s * 1e9)
         if end > self._sim_time_ns:
             self._sim_time_ns = end
             now = time.monotonic()
@@ -201,6 +212,10 @@ class LiveViewNode(BenchNode):
     def close(self) -> None:
         self.take_everything()  # what arrived before the stop is shown too, the final report included
         self.view.stop()
+
+
+def _loop_frame(voltage_raw: bytes, charge: Any) -> Frame:
+    return HysteresisLoop.frame(decode_cdr(voltage_raw), charge)
 
 
 class _Thinning:
