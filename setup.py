@@ -10,7 +10,8 @@ from setuptools.command.build_ext import build_ext
 
 PACKAGE = 'piezo_bench'
 # the core's kernels, compiled ahead of time from their numba sources (piezo_bench.core.kernels)
-KERNELS = Extension(f'{PACKAGE}.core._compiled_kernels', sources=[])
+# optional: an install without it (no numba.pycc, no C compiler) still works, on the JIT
+KERNELS = Extension(f'{PACKAGE}.core._compiled_kernels', sources=[], optional=True)
 
 
 class BuildExtWithKernels(build_ext):

@@ -74,7 +74,7 @@ def _own_cpu() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def _run(config: RunConfig, live: bool, domain: int, counts: list[int]) -> tuple[float, float]:
+def _run(config: RunConfig, live: bool, domain: int, counts: list[int]) -> tuple[float, dict[str, float]]:
     """(run wall time, CPU by whom: the recorder, the other nodes, the runner, the client) [s]."""
     bag = Path(tempfile.mkdtemp(prefix='bench_live_')) / 'bag'
     port = _free_port()

@@ -175,15 +175,15 @@ def main() -> None:
     composed_floor: list[float] = []
     for i in range(args.repeats):  # interleaved: every case, the CLI command, the floors
         for n in floors:
-            floors[n].append(_bare_rclpy(n, 149))
-        composed_floor.append(_bare_rclpy(1, 149, _BARE_NODE_AND_KERNELS))
+            floors[n].append(_bare_rclpy(n, 119))
+        composed_floor.append(_bare_rclpy(1, 119, _BARE_NODE_AND_KERNELS))
         for j, (key, _) in enumerate(cases):
-            domain = 150 + 10 * i + j
+            domain = 120 + (10 * i + j) % 110  # ROS domain ids go up to 232
             bag = work / f'bag_{key}_{i}' if key.endswith('recorded') else None
             kind = {'composed': key.startswith('composed'), 'fork': not key.startswith('exec')}
             with _idle_reader(domain) if key == 'idle' else contextlib.nullcontext():
                 runs[key].append(_node_run(config, bag, domain, cpu[key], **kind))
-        commands.append(_cli_run(duration, work / f'cli_{i}', 150 + 10 * i + 9))
+        commands.append(_cli_run(duration, work / f'cli_{i}', 120 + (10 * i + 9) % 110))
     for key, label in cases:
         run_wall, startup, total = (statistics.median(x) for x in zip(*runs[key], strict=True))
         rows.append((label, run_wall, startup, total))

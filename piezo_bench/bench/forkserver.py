@@ -8,11 +8,16 @@ the run, then forks one child per node; a child is the same process the command 
 (its own PID, log file, signals, DDS participant), in the state its imports leave, and runs
 the node module's ``main()`` with the command's arguments.
 
-The server forks before anything of ROS is initialised and holds no threads of its own, so
-each child starts from a plain single-threaded interpreter. It ignores the terminal's Ctrl-C
-(that is for the runner and the nodes, as for nodes started by their commands), reports each
-child's exit status, and ends when its input closes and its children have ended. `ros2 run`
-and the launch files still start each node by its executable.
+The server forks before anything of ROS is initialised and starts no threads of its own:
+each child has one thread (the libraries' idle ones, LTTng-UST's listeners waiting for a
+session daemon and OpenBLAS's pool, which has a fork handler, stay behind). It ignores the
+signals a terminal or a job control sends the whole group (SIGINT, SIGTERM, SIGHUP: they
+are for the runner and the nodes, and the runner ends the server); a child gets back the
+dispositions the server inherited, as a node started by its command would. It reports each
+child's exit status and ends when its input closes and its children have ended. The runner
+holds a pidfd of each child, so that its signals reach that process and no other even after
+the server has reaped it, and it ends a run whose server has died. `ros2 run` and the launch
+files still start each node by its executable.
 
 Protocol (one JSON object per line): the runner writes ``{"module", "argv", "log"}``; the
 server answers ``{"pid"}`` for each, and ``{"exited": pid, "code": code}`` when a child ends
@@ -30,14 +35,18 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 import traceback
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ['ForkServer', 'ForkedProcess', 'main']
+__all__ = ['UNKNOWN_STATUS', 'ForkServer', 'ForkedProcess', 'main']
 
-#: How long the server sleeps between looks at its input and its children [s].
-_POLL_S = 0.01
+#: The exit status of a child that ended after its server: the status was not seen.
+UNKNOWN_STATUS = 255
+
+#: The signals the server ignores and its children get back as the server found them.
+_GROUP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 class ForkServer:
@@ -57,22 +66,36 @@ class ForkServer:
         self._changed = threading.Condition(self._lock)
         self._pids: list[int] = []
         self._codes: dict[int, int] = {}
+        self._ended = False
+        self._children: list[ForkedProcess] = []
         self._reader = threading.Thread(target=self._read, name='forkserver-reader', daemon=True)
         self._reader.start()
 
     def _read(self) -> None:
         assert self.process.stdout is not None
-        for line in self.process.stdout:
-            message = json.loads(line)
-            with self._changed:
-                if 'pid' in message:
-                    self._pids.append(int(message['pid']))
-                else:
-                    self._codes[int(message['exited'])] = int(message['code'])
+        try:
+            for line in self.process.stdout:
+                try:
+                    message = json.loads(line)
+                except ValueError:
+                    continue  # not the protocol's (a module that printed while imported)
+                with self._changed:
+                    if 'pid' in message:
+                        self._pids.append(int(message['pid']))
+                    else:
+                        self._codes[int(message['exited'])] = int(message['code'])
+                    self._changed.notify_all()
+        finally:
+            with self._changed:  # the server ended: no more answers
+                self._ended = True
+                self._pids.append(-1)
                 self._changed.notify_all()
-        with self._changed:  # the server ended: no more answers
-            self._pids.append(-1)
-            self._changed.notify_all()
+
+    @property
+    def ended(self) -> bool:
+        """The server has ended and every status it sent has been read."""
+        with self._lock:
+            return self._ended
 
     def spawn(self, module: str, argv: list[str], log_path: Path) -> ForkedProcess:
         """Fork a child that runs ``module``'s ``main()`` with ``sys.argv = [module, *argv]``."""
@@ -90,7 +113,13 @@ class ForkServer:
         if pid < 0:
             msg = f'the node fork server ended before it started {module}: {_tail(self.log_path)}'
             raise OSError(msg)
-        return ForkedProcess(pid, self)
+        try:
+            handle = os.pidfd_open(pid)  # this process, whatever becomes of its PID
+        except ProcessLookupError:  # already ended (and reaped by the server)
+            handle = -1
+        child = ForkedProcess(pid, self, handle)
+        self._children.append(child)
+        return child
 
     def exit_code(self, pid: int) -> int | None:
         with self._lock:
@@ -98,11 +127,13 @@ class ForkServer:
 
     def wait_exit(self, pid: int, timeout: float | None) -> int | None:
         with self._changed:
-            self._changed.wait_for(lambda: pid in self._codes or self.process.poll() is not None, timeout=timeout)
+            self._changed.wait_for(lambda: pid in self._codes or self._ended, timeout=timeout)
             return self._codes.get(pid)
 
-    def close(self, timeout_s: float = 10.0) -> None:
-        """Close its input: it ends once its children have (they are stopped by the runner)."""
+    def close(self, timeout_s: float = 15.0) -> None:
+        """Close its input: it ends once its children have. The runner has stopped them; any
+        still running get SIGINT from the server, then SIGKILL (see `main`), and here SIGKILL
+        if the server itself is gone, so that no node outlives its run."""
         with contextlib.suppress(BrokenPipeError, OSError):
             assert self.process.stdin is not None
             self.process.stdin.close()
@@ -112,18 +143,33 @@ class ForkServer:
             self.process.kill()
             self.process.wait()
         self._reader.join(timeout=5.0)
+        for child in self._children:
+            if child.poll() is None:
+                child.kill()
+            child.close()
         self._log.close()
 
 
 class ForkedProcess:
-    """A child of the fork server, with what the runner uses of `subprocess.Popen`."""
+    """A child of the fork server, with what the runner uses of `subprocess.Popen`: its exit
+    status comes from the server; its signals go through its pidfd (``handle``)."""
 
-    def __init__(self, pid: int, server: ForkServer) -> None:
+    def __init__(self, pid: int, server: ForkServer, handle: int) -> None:
         self.pid = pid
         self._server = server
+        self._handle = handle
 
     def poll(self) -> int | None:
-        return self._server.exit_code(self.pid)
+        code = self._server.exit_code(self.pid)
+        if code is None and self._server.ended and not self._running():
+            return UNKNOWN_STATUS  # ended after the server did: nobody saw its status
+        return code
+
+    def _running(self) -> bool:
+        if self._handle < 0:
+            return False
+        readable, _, _ = select.select([self._handle], [], [], 0)
+        return not readable  # a pidfd turns readable when its process ends
 
     @property
     def returncode(self) -> int | None:
@@ -131,16 +177,28 @@ class ForkedProcess:
 
     def wait(self, timeout: float | None = None) -> int:
         code = self._server.wait_exit(self.pid, timeout)
+        if code is None and self._server.ended and self._handle >= 0:  # wait for the process itself
+            select.select([self._handle], [], [], timeout)
+        code = self.poll()
         if code is None:
             raise subprocess.TimeoutExpired(f'pid {self.pid}', timeout or 0.0)
         return code
 
     def send_signal(self, sig: int) -> None:
-        if self.poll() is None:  # an ended child's PID may be another process's by now
-            os.kill(self.pid, sig)
+        """Signal this process, never another that took its PID (`ProcessLookupError` once ended)."""
+        if self._handle < 0:
+            raise ProcessLookupError(self.pid)
+        signal.pidfd_send_signal(self._handle, sig)
 
     def kill(self) -> None:
-        self.send_signal(signal.SIGKILL)
+        with contextlib.suppress(ProcessLookupError):
+            self.send_signal(signal.SIGKILL)
+
+    def close(self) -> None:
+        """Let go of its pidfd (once it has ended)."""
+        if self._handle >= 0:
+            os.close(self._handle)
+            self._handle = -1
 
 
 def _tail(path: Path, lines: int = 3) -> str:
@@ -154,7 +212,7 @@ def _tail(path: Path, lines: int = 3) -> str:
 # --- the server process --------------------------------------------------------------------
 
 
-def _child(module: str, argv: list[str], log: str) -> None:
+def _child(module: str, argv: list[str], log: str, inherited: dict[int, Any]) -> None:
     """In the forked child: the node module's ``main()`` as its command would run it; never returns."""
     code: Any = 1
     try:
@@ -165,8 +223,10 @@ def _child(module: str, argv: list[str], log: str) -> None:
         null = os.open(os.devnull, os.O_RDONLY)
         os.dup2(null, 0)
         os.close(null)
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        for sig, disposition in inherited.items():  # as the command's process would have them
+            signal.signal(sig, disposition)
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+        signal.set_wakeup_fd(-1)
         node_module = importlib.import_module(module)
         sys.argv = [str(node_module.__file__), *argv]  # what ``python -m MODULE ARGV...`` makes
         code = node_module.main()
@@ -187,24 +247,56 @@ def _child(module: str, argv: list[str], log: str) -> None:
         os._exit(code)
 
 
+#: How long children the runner did not stop get after SIGINT before SIGKILL [s].
+_ORPHAN_GRACE_S = 10.0
+
+
+def _stop_orphans(children: set[int], closed_at: float | None) -> float:
+    """The runner has gone (or ended without stopping them): SIGINT its remaining children
+    at once (they close their bags), SIGKILL them after `_ORPHAN_GRACE_S`. They are the
+    server's unreaped children, so their PIDs are theirs."""
+    now = time.monotonic()
+    if closed_at is None or now - closed_at >= _ORPHAN_GRACE_S:
+        sig = signal.SIGINT if closed_at is None else signal.SIGKILL
+        for pid in children:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, sig)
+    return now if closed_at is None else closed_at
+
+
 def _send(out: IO[bytes], message: dict[str, Any]) -> None:
-    out.write((json.dumps(message) + '\n').encode())
-    out.flush()
+    with contextlib.suppress(OSError):  # the runner has gone: the orphans are still stopped
+        out.write((json.dumps(message) + '\n').encode())
+        out.flush()
 
 
 def main() -> int:
     """The server (``python -m piezo_bench.bench.forkserver MODULE...``): import the modules,
     then fork a child per request until its input closes and its children have ended."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the runner and the nodes
+    # a group's Ctrl-C, SIGTERM or hang-up is for the runner and the nodes; python -m gave
+    # SIGINT its KeyboardInterrupt handler unless it was ignored: a child gets that back
+    inherited = {sig: signal.getsignal(sig) for sig in _GROUP_SIGNALS}
+    for sig in _GROUP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
     for module in sys.argv[1:]:
         importlib.import_module(module)
+    # a child's end wakes the loop (SIGCHLD through the wakeup pipe), as does a request
+    wake_read, wake_write = os.pipe()
+    os.set_blocking(wake_write, False)
+    signal.set_wakeup_fd(wake_write)
+    signal.signal(signal.SIGCHLD, lambda *_: None)
     out = sys.stdout.buffer
     buffered = b''
     open_input = True
     children: set[int] = set()
+    closed_at: float | None = None  # when the input closed with children still running
     while open_input or children:
-        readable, _, _ = select.select([0] if open_input else [], [], [], _POLL_S)
-        if readable:
+        if not open_input and children:
+            closed_at = _stop_orphans(children, closed_at)
+        readable, _, _ = select.select([0, wake_read] if open_input else [wake_read], [], [], 1.0)
+        if wake_read in readable:
+            os.read(wake_read, 4096)
+        if 0 in readable:
             chunk = os.read(0, 65536)
             open_input = bool(chunk)
             buffered += chunk
@@ -215,7 +307,9 @@ def main() -> int:
                 sys.stderr.flush()
                 pid = os.fork()
                 if pid == 0:
-                    _child(request['module'], request['argv'], request['log'])
+                    os.close(wake_read)
+                    os.close(wake_write)
+                    _child(request['module'], request['argv'], request['log'], inherited)
                 children.add(pid)
                 _send(out, {'pid': pid})
         while children:

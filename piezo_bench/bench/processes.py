@@ -182,4 +182,7 @@ class NodeProcess:
                 continue
         if self._log is not None:
             self._log.close()
-        return self.process.poll()
+        code = self.process.poll()
+        if isinstance(self.process, ForkedProcess) and code is not None:
+            self.process.close()  # its pidfd
+        return code

@@ -386,6 +386,10 @@ class BenchRunner:
             if code is not None:
                 msg = _with_tail(f'{node.label} (pid {node.pid}) exited with status {code}', node.log_tail())
                 raise BenchError(msg)
+        if self._server is not None and self._server.ended:  # nobody would see a node end
+            server = self._server.process
+            msg = f'the node fork server (pid {server.pid}) ended with status {server.poll()} while the nodes ran'
+            raise BenchError(_with_tail(msg, _last_line(self._server.log_path)))
 
     def _check_externals(self, monitor: BenchGraph) -> None:
         """Hold every frame an outside node publishes to the contract, from its first one."""
@@ -481,6 +485,14 @@ class BenchRunner:
             self._server.close()
             self._server = None
         return codes
+
+
+def _last_line(path: Path) -> str:
+    try:
+        lines = path.read_text(errors='replace').strip().splitlines()
+    except OSError:
+        return ''
+    return lines[-1] if lines else ''
 
 
 def _with_tail(head: str, tail: str) -> str:

@@ -51,7 +51,7 @@ def is_current(built: Path) -> bool:
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
         return bool(module.sources_crc() == kernel_sources_crc())
-    except (ImportError, AttributeError):
+    except Exception:  # any module that does not load and answer is to be compiled again
         return False
 
 

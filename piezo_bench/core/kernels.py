@@ -25,7 +25,7 @@ from typing import Any
 __all__ = ['KERNELS', 'filter_df2t', 'kernel_sources_crc', 'run_circuit_steps', 'run_steps']
 
 #: The files whose code the compiled module holds; its build records their CRC-32.
-KERNEL_SOURCES = ('_kernels.py', '_circuit_codes.py')
+KERNEL_SOURCES = ('_kernels.py', '_circuit_codes.py', '_ahead_of_time.py')  # the last: the signatures
 #: The variable that forces numba's JIT when set to ``jit``.
 KERNELS_VARIABLE = 'PIEZO_BENCH_KERNELS'
 
