@@ -98,7 +98,7 @@ class ForkServer:
             return self._ended
 
     def spawn(self, module: str, argv: list[str], log_path: Path) -> ForkedProcess:
-        """Fork a child that runs ``module``'s ``main()`` with ``sys.argv = [module, *argv]``."""
+        """Fork a child that runs ``module``'s ``main()`` with ``sys.argv = [its file, *argv]``."""
         request = json.dumps({'module': module, 'argv': argv, 'log': str(log_path)}) + '\n'
         with self._changed:
             try:
@@ -107,9 +107,8 @@ class ForkServer:
                 self.process.stdin.flush()
             except BrokenPipeError:
                 self._pids.append(-1)
-            if not self._changed.wait_for(lambda: bool(self._pids), timeout=60.0):
-                self._pids.append(-1)
-            pid = self._pids.pop(0)
+            self._changed.wait_for(lambda: bool(self._pids) or self._ended, timeout=60.0)
+            pid = self._pids.pop(0) if self._pids else -1  # none: it ended, or did not answer
         if pid < 0:
             msg = f'the node fork server ended before it started {module}: {_tail(self.log_path)}'
             raise OSError(msg)
