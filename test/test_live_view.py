@@ -225,3 +225,43 @@ def test_display_samples_stay_on_the_runs_grid_and_a_limit_only_cuts_the_tail(t0
     assert all(round(t / 1e6) % step == 0 for t, _ in every)  # every step-th sample of the run
     for limit in (0, 1, 3, 1000):
         assert samples(frame, step, limit=limit) == every[:limit]
+
+
+def test_messages_go_out_in_bursts_and_the_report_after_them(monkeypatch: pytest.MonkeyPatch) -> None:
+    """What the view logs waits for the next burst (one wake-up of the server and the viewer
+    for many messages); the final report sends what waits first, then itself."""
+    import logging
+    import threading
+    import time
+
+    import numpy as np
+
+    from piezo_bench.frames import Frame, encode_cdr
+    from piezo_bench.nodes import live_view
+
+    monkeypatch.setattr(live_view, 'SEND_PERIOD_S', 3600.0)  # no burst but the one asked for
+    port = _free_port()
+    view = live_view.LiveView('127.0.0.1', port, ['/stack/force'], 1000.0, 1e6, logging.getLogger('test'))
+    got: dict[str, Any] = {}
+    client = threading.Thread(target=lambda: got.update(asyncio.run(_watch(port))))
+    client.start()
+    try:
+        channel = view.channels['/stack/force'].base
+        for _ in range(500):
+            if channel.has_sinks():
+                break
+            time.sleep(0.01)
+        assert channel.has_sinks()
+        for sequence in range(3):
+            values = np.arange(10.0)[None, :] + 10 * sequence
+            view.frame('/stack/force', encode_cdr(Frame(sequence, sequence * 0.01, 1e-3, ('force_N',), values)))
+        assert len(view._outbox) == 30  # logged, not yet sent
+        time.sleep(0.3)
+        view.report(json.dumps({'done': True}))
+        assert view._outbox == []
+    finally:
+        view.stop()
+        client.join(30)
+    forces = [m['force_N'] for _, m in got['messages']['/stack/force']]
+    assert forces == list(np.arange(30.0))
+    assert got['messages']['/efficiency/report'] == [(29_000_000, {'done': True})]  # the last sample's time

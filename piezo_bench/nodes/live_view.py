@@ -12,7 +12,10 @@ follows sim time. Two hosts feed it:
   a recorded run with a live view costs the publishers no extra reader (``piezo-bench run
   ... --bag DIR --live`` does this).
 
-Either way a viewer that cannot keep up loses display samples, never bench frames. Open
+Either way a viewer that cannot keep up loses display samples, never bench frames. What goes
+out is sent in bursts, every `SEND_PERIOD_S` of wall time: each send wakes the SDK's network
+thread and the viewer, and on a machine the bench keeps busy one wake-up for a burst costs a
+tenth of one for each message (`benchmarks/bench_live.py`). Open
 ``ws://HOST:PORT`` in Foxglove (or Lichtblick) with ``config/foxglove_layout.json``.
 """
 
@@ -48,10 +51,14 @@ from .lifecycle import run_node
 from .parameters import NodeStartupError, declare_parameter
 from .qos import qos_profile, topic_qos
 
-__all__ = ['MAX_RATE_HZ', 'TIME_PERIOD_S', 'LiveView', 'LiveViewNode', 'declare_live_view', 'main']
+__all__ = ['LINGER_S', 'MAX_RATE_HZ', 'SEND_PERIOD_S', 'LiveView', 'LiveViewNode', 'declare_live_view', 'main']
 
-#: Least wall time between two time broadcasts [s]: a viewer's clock needs no more than 20 a second.
-TIME_PERIOD_S = 0.05
+#: Wall time between two bursts of messages and time broadcasts [s]: a plot that moves ten
+#: times a second moves smoothly, and each burst wakes the server's thread and the viewer once.
+SEND_PERIOD_S = 0.1
+#: How long a stopping view leaves its server running while a viewer is connected [s]: the SDK
+#: has no flush, and its stop drops what its network thread has not yet written.
+LINGER_S = 0.2
 #: Most messages a channel sends per second of wall time, by default: the display rate of a
 #: real-time run, which is therefore never thinned (each message costs the view ~60 us in
 #: the SDK's ``log``, and the client as much again; a faster run shows fewer points).
@@ -111,17 +118,21 @@ class LiveView:
         self._latest: dict[str, int] = {}
         self._loop_next = 0
         self._sim_time_ns = 0
-        self._time_sent_at = -1e9  # wall clock of the last time broadcast
+        self._time_sent_ns = -1
+        self._outbox: list[tuple[Any, bytes, int]] = []  # (channel, JSON, log time) until the next burst
+        self._sent_at = time.monotonic()  # wall clock of the last burst
 
     def frame(self, topic: str, raw: bytes) -> None:
         """One serialized frame of ``topic`` (one of `topics`). Its header decides what goes
         out; its samples are decoded only for what does (and the current for the loop's
         charge): most frames of a fast run show nothing, and cost the view no more than that."""
         header = frame_info(raw)
-        self._advance_time(header)
+        self._sim_time_ns = max(self._sim_time_ns, round(header.end_s * 1e9))
         self._log(topic, header, lambda: decode_cdr(raw))
         if self._loop is not None and topic in self._pending:
             self._join_loop(topic, header, raw)
+        if time.monotonic() - self._sent_at >= SEND_PERIOD_S:
+            self.send()
 
     def _join_loop(self, topic: str, header: FrameHeader, raw: bytes) -> None:
         assert self._loop is not None
@@ -156,19 +167,17 @@ class LiveView:
         granted = thinning.take(display_count(header.t0_s, header.period_s, header.n_samples, step))
         if granted == 0:
             return  # what the budget drops is not decoded
-        for log_time, message in samples(build(), step, limit=granted):
-            channel.log(message, log_time, None)
+        self._outbox.extend((channel, message, log_time) for log_time, message in samples(build(), step, limit=granted))
 
-    def _advance_time(self, header: FrameHeader) -> None:
-        """Sim time to the viewer's clock: at most every `TIME_PERIOD_S` of wall time (a frame's
-        worth of time messages per frame would double what a client reads), and at the end."""
-        end = round(header.end_s * 1e9)
-        if end > self._sim_time_ns:
-            self._sim_time_ns = end
-            now = time.monotonic()
-            if now - self._time_sent_at >= TIME_PERIOD_S:
-                self._time_sent_at = now
-                self.server.broadcast_time(end)
+    def send(self) -> None:
+        """Send what waits, and sim time to the viewer's clock: one burst (see the module docstring)."""
+        self._sent_at = time.monotonic()
+        outbox, self._outbox = self._outbox, []
+        for channel, message, log_time in outbox:
+            channel.log(message, log_time, None)
+        if self._sim_time_ns > self._time_sent_ns:
+            self._time_sent_ns = self._sim_time_ns
+            self.server.broadcast_time(self._sim_time_ns)
 
     def efficiency(self, raw: bytes) -> None:
         """A serialized ``/efficiency`` message: the running figures."""
@@ -178,14 +187,18 @@ class LiveView:
         for status in deserialize_message(raw, DiagnosticArray).status:
             sample = efficiency_sample({kv.key: kv.value for kv in status.values})
             if sample is not None:
-                channel.log(sample[1], sample[0], None)
+                self._outbox.append((channel, sample[1], sample[0]))
 
     def report(self, text: str) -> None:
-        """The final report (JSON): sent once, never dropped."""
-        self.server.broadcast_time(self._sim_time_ns)  # the run's end
+        """The final report (JSON): sent at once, after what waits, and never dropped."""
+        self.send()  # ... and the clock at the run's end
         self.channels[REPORT_CHANNEL].log(text.encode(), log_time=self._sim_time_ns)
 
     def stop(self) -> None:
+        """Send what waits and stop; a connected viewer gets `LINGER_S` to receive it first."""
+        self.send()
+        if any(channel.base.has_sinks() for channel in self.channels.values()):
+            time.sleep(LINGER_S)
         self.server.stop()
 
 
