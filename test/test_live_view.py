@@ -228,8 +228,8 @@ def test_display_samples_stay_on_the_runs_grid_and_a_limit_only_cuts_the_tail(t0
 
 
 def test_messages_go_out_in_bursts_and_the_report_after_them(monkeypatch: pytest.MonkeyPatch) -> None:
-    """What the view logs waits for the next burst (one wake-up of the server and the viewer
-    for many messages); the final report sends what waits first, then itself."""
+    """What the view is handed waits for the next burst (one wake-up of the server and the
+    viewer for many messages); the final report sends what waits first, then itself."""
     import logging
     import threading
     import time
@@ -255,10 +255,10 @@ def test_messages_go_out_in_bursts_and_the_report_after_them(monkeypatch: pytest
         for sequence in range(3):
             values = np.arange(10.0)[None, :] + 10 * sequence
             view.frame('/stack/force', encode_cdr(Frame(sequence, sequence * 0.01, 1e-3, ('force_N',), values)))
-        assert len(view._outbox) == 30  # logged, not yet sent
+        assert view.waiting == 3  # the frames, not yet shown
         time.sleep(0.3)
         view.report(json.dumps({'done': True}))
-        assert view._outbox == []
+        assert view.waiting == 0
     finally:
         view.stop()
         client.join(30)

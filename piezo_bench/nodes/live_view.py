@@ -12,10 +12,13 @@ follows sim time. Two hosts feed it:
   a recorded run with a live view costs the publishers no extra reader (``piezo-bench run
   ... --bag DIR --live`` does this).
 
-Either way a viewer that cannot keep up loses display samples, never bench frames. What goes
-out is sent in bursts, every `SEND_PERIOD_S` of wall time: each send wakes the SDK's network
-thread and the viewer, and on a machine the bench keeps busy one wake-up for a burst costs a
-tenth of one for each message (`benchmarks/bench_live.py`). Open
+Either way a viewer that cannot keep up loses display samples, never bench frames. What the
+view is handed it shows and sends in bursts, every `SEND_PERIOD_S` of wall time. Each send
+wakes the SDK's network thread and the viewer: on a machine the bench keeps busy, one wake-up
+for a burst cost a tenth of one for each message (measured: 280 messages, 0.0015 s of CPU in
+the server's process against 0.02 s). And a host that hands over frames between its own
+work, as the recorder does, evicts the view's caches every time: the frames of a burst,
+handled together, took half the CPU they took one at a time. Open
 ``ws://HOST:PORT`` in Foxglove (or Lichtblick) with ``config/foxglove_layout.json``.
 """
 
@@ -119,40 +122,70 @@ class LiveView:
         self._loop_next = 0
         self._sim_time_ns = 0
         self._time_sent_ns = -1
-        self._outbox: list[tuple[Any, bytes, int]] = []  # (channel, JSON, log time) until the next burst
+        self._inbox: list[tuple[Callable[[str, bytes], None], str, bytes]] = []  # (handler, topic, raw)
+        self._outbox: list[tuple[Any, bytes, int]] = []  # (channel, JSON, log time)
         self._sent_at = time.monotonic()  # wall clock of the last burst
 
+    @property
+    def waiting(self) -> int:
+        """Frames, running figures and messages that wait for the next burst."""
+        return len(self._inbox) + len(self._outbox)
+
     def frame(self, topic: str, raw: bytes) -> None:
-        """One serialized frame of ``topic`` (one of `topics`). Its header decides what goes
-        out; its samples are decoded only for what does (and the current for the loop's
-        charge): most frames of a fast run show nothing, and cost the view no more than that."""
+        """One serialized frame of ``topic`` (one of `topics`), shown at the next burst."""
+        self._inbox.append((self._show_frame, topic, raw))
+        if time.monotonic() - self._sent_at >= SEND_PERIOD_S:
+            self.send()
+
+    def efficiency(self, raw: bytes) -> None:
+        """A serialized ``/efficiency`` message: the running figures, shown at the next burst."""
+        self._inbox.append((self._show_efficiency, EFFICIENCY_CHANNEL, raw))
+
+    def _show_frame(self, topic: str, raw: bytes) -> None:
+        """A frame's header decides what goes out; its samples are decoded only for what does
+        (and the current for the loop's charge): most frames of a fast run show nothing."""
         header = frame_info(raw)
         self._sim_time_ns = max(self._sim_time_ns, round(header.end_s * 1e9))
         self._log(topic, header, lambda: decode_cdr(raw))
         if self._loop is not None and topic in self._pending:
             self._join_loop(topic, header, raw)
-        if time.monotonic() - self._sent_at >= SEND_PERIOD_S:
-            self.send()
+
+    def _show_efficiency(self, _: str, raw: bytes) -> None:
+        channel = self.channels[EFFICIENCY_CHANNEL].base
+        if not channel.has_sinks():
+            return
+        for status in deserialize_message(raw, DiagnosticArray).status:
+            sample = efficiency_sample({kv.key: kv.value for kv in status.values})
+            if sample is not None:
+                self._outbox.append((channel, sample[1], sample[0]))
 
     def _join_loop(self, topic: str, header: FrameHeader, raw: bytes) -> None:
+        """Pair the voltage and the current frame of one sequence number into the loop's frame.
+        Each topic's frames come in order, so pairs complete in order too."""
         assert self._loop is not None
-        self._pending[topic][header.sequence] = (header, raw)
-        voltage, current = self._pending['/stack/voltage'], self._pending['/load/current']
-        for sequence in sorted(voltage.keys() & current.keys()):
+        is_voltage = topic == '/stack/voltage'
+        mine = self._pending[topic]
+        other = self._pending['/load/current' if is_voltage else '/stack/voltage']
+        self._latest[topic] = header.sequence
+        twin = other.pop(header.sequence, None)
+        if twin is None:
+            mine[header.sequence] = (header, raw)
+        else:
+            sequence = header.sequence
             if sequence != self._loop_next:
                 self.logger.warning(
                     f'frames {self._loop_next}-{sequence - 1} of /stack/voltage or /load/current did not reach the '
                     "live view (best effort): the hysteresis loop's charge axis is offset from here on"
                 )
             self._loop_next = sequence + 1
-            voltage_header, voltage_raw = voltage.pop(sequence)
-            charge = self._loop.charge(decode_cdr(current.pop(sequence)[1]))  # every frame: the integral
+            voltage_header, voltage_raw = (header, raw) if is_voltage else twin
+            current_raw = twin[1] if is_voltage else raw
+            charge = self._loop.charge(decode_cdr(current_raw))  # every frame: the integral
             loop = functools.partial(_loop_frame, voltage_raw, charge)  # called at once, if at all
             self._log(HYSTERESIS_CHANNEL, voltage_header, loop)
-        self._latest[topic] = header.sequence
-        if len(self._latest) == 2:  # a frame whose twin was lost on the way (best effort) is not waited for
+        if (mine or other) and len(self._latest) == 2:  # a frame whose twin was lost (best effort) is not waited for
             passed = min(self._latest.values())
-            for pending in (voltage, current):
+            for pending in (mine, other):
                 for stale in [k for k in pending if k < passed]:
                     del pending[stale]
 
@@ -170,7 +203,11 @@ class LiveView:
         self._outbox.extend((channel, message, log_time) for log_time, message in samples(build(), step, limit=granted))
 
     def send(self) -> None:
-        """Send what waits, and sim time to the viewer's clock: one burst (see the module docstring)."""
+        """Show what waits, send it and sim time to the viewer's clock: one burst (see the module
+        docstring; handling the frames together costs half what one at a time does)."""
+        inbox, self._inbox = self._inbox, []
+        for show, topic, raw in inbox:
+            show(topic, raw)
         self._sent_at = time.monotonic()
         outbox, self._outbox = self._outbox, []
         for channel, message, log_time in outbox:
@@ -178,16 +215,6 @@ class LiveView:
         if self._sim_time_ns > self._time_sent_ns:
             self._time_sent_ns = self._sim_time_ns
             self.server.broadcast_time(self._sim_time_ns)
-
-    def efficiency(self, raw: bytes) -> None:
-        """A serialized ``/efficiency`` message: the running figures."""
-        channel = self.channels[EFFICIENCY_CHANNEL].base
-        if not channel.has_sinks():
-            return
-        for status in deserialize_message(raw, DiagnosticArray).status:
-            sample = efficiency_sample({kv.key: kv.value for kv in status.values})
-            if sample is not None:
-                self._outbox.append((channel, sample[1], sample[0]))
 
     def report(self, text: str) -> None:
         """The final report (JSON): sent at once, after what waits, and never dropped."""
