@@ -139,6 +139,36 @@ def test_no_node_outlives_its_server(ros_env: dict[str, str], tmp_path: Path) ->
     assert not Path(f'/proc/{orphan.pid}').exists()
 
 
+def test_a_spawn_the_server_answers_late_fails_and_its_child_never_runs(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    """A stalled server (stopped here): the spawn gives up with its own error; the child the
+    server forks once it goes on is killed as it is announced, and the next spawn gets its own."""
+    server = ForkServer(['piezo_bench.nodes.harvester'], ros_env, tmp_path / 'server.log')
+    try:
+        time.sleep(1.0)  # past its imports: it reads requests
+        os.kill(server.process.pid, signal.SIGSTOP)
+        try:
+            with pytest.raises(
+                OSError, match=r'^the node fork server did not start piezo_bench.nodes.harvester within 1 s'
+            ):
+                server.spawn('piezo_bench.nodes.harvester', [], tmp_path / 'late.log', timeout_s=1.0)
+        finally:
+            os.kill(server.process.pid, signal.SIGCONT)
+        deadline = time.monotonic() + 30.0
+        while -signal.SIGKILL not in server._codes.values() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert list(server._codes.values()) == [-signal.SIGKILL]  # the late child, killed
+        bad = server.spawn(
+            'piezo_bench.nodes.harvester', ['--ros-args', '-p', 'load.resistance_ohm:=-5.0'], tmp_path / 'bad.log'
+        )
+        assert bad.pid not in server._codes
+        assert bad.wait(timeout=60) == 2  # its own status: the PID is that of the child it asked for
+        assert 'resistance_ohm must be > 0' in (tmp_path / 'bad.log').read_text()
+    finally:
+        server.close()
+
+
 def test_a_server_that_cannot_start_is_one_error_naming_why(ros_env: dict[str, str], tmp_path: Path) -> None:
     server = ForkServer(['piezo_bench.nodes.no_such_node'], ros_env, tmp_path / 'server.log')
     try:

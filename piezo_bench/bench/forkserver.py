@@ -19,9 +19,10 @@ holds a pidfd of each child, so that its signals reach that process and no other
 the server has reaped it, and it ends a run whose server has died. `ros2 run` and the launch
 files still start each node by its executable.
 
-Protocol (one JSON object per line): the runner writes ``{"module", "argv", "log"}``; the
-server answers ``{"pid"}`` for each, and ``{"exited": pid, "code": code}`` when a child ends
-(``code`` as `subprocess.Popen.returncode`: negative for a signal).
+Protocol (one JSON object per line): the runner writes ``{"id", "module", "argv", "log"}``;
+the server answers ``{"id", "pid"}`` for each, and ``{"exited": pid, "code": code}`` when a
+child ends (``code`` as `subprocess.Popen.returncode`: negative for a signal). A child whose
+answer comes after its spawn gave up waiting is killed as it is announced.
 """
 
 from __future__ import annotations
@@ -40,10 +41,13 @@ import traceback
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ['UNKNOWN_STATUS', 'ForkServer', 'ForkedProcess', 'main']
+__all__ = ['SPAWN_TIMEOUT_S', 'UNKNOWN_STATUS', 'ForkServer', 'ForkedProcess', 'main']
 
 #: The exit status of a child that ended after its server: the status was not seen.
 UNKNOWN_STATUS = 255
+#: How long a spawn waits for the server's answer [s]: a fork takes milliseconds, a machine
+#: that stalls the server this long is not going to run a bench.
+SPAWN_TIMEOUT_S = 60.0
 
 #: The signals the server ignores and its children get back as the server found them.
 _GROUP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -64,7 +68,9 @@ class ForkServer:
         self.log_path = log_path
         self._lock = threading.Lock()
         self._changed = threading.Condition(self._lock)
-        self._pids: list[int] = []
+        self._next_id = 0
+        self._answers: dict[int, int] = {}  # request id -> PID
+        self._abandoned: set[int] = set()  # requests whose spawn gave up waiting
         self._codes: dict[int, int] = {}
         self._ended = False
         self._children: list[ForkedProcess] = []
@@ -81,14 +87,18 @@ class ForkServer:
                     continue  # not the protocol's (a module that printed while imported)
                 with self._changed:
                     if 'pid' in message:
-                        self._pids.append(int(message['pid']))
+                        request, pid = int(message['id']), int(message['pid'])
+                        if request in self._abandoned:  # nobody runs it: it must not run
+                            with contextlib.suppress(ProcessLookupError):
+                                os.kill(pid, signal.SIGKILL)  # the server's unreaped child: its PID
+                        else:
+                            self._answers[request] = pid
                     else:
                         self._codes[int(message['exited'])] = int(message['code'])
                     self._changed.notify_all()
         finally:
             with self._changed:  # the server ended: no more answers
                 self._ended = True
-                self._pids.append(-1)
                 self._changed.notify_all()
 
     @property
@@ -97,20 +107,31 @@ class ForkServer:
         with self._lock:
             return self._ended
 
-    def spawn(self, module: str, argv: list[str], log_path: Path) -> ForkedProcess:
-        """Fork a child that runs ``module``'s ``main()`` with ``sys.argv = [its file, *argv]``."""
-        request = json.dumps({'module': module, 'argv': argv, 'log': str(log_path)}) + '\n'
+    def spawn(self, module: str, argv: list[str], log_path: Path, timeout_s: float = SPAWN_TIMEOUT_S) -> ForkedProcess:
+        """Fork a child that runs ``module``'s ``main()`` with ``sys.argv = [its file, *argv]``;
+        `OSError` if the server has ended or does not answer within ``timeout_s``."""
         with self._changed:
+            request = self._next_id
+            self._next_id += 1
+            line = json.dumps({'id': request, 'module': module, 'argv': argv, 'log': str(log_path)}) + '\n'
             try:
                 assert self.process.stdin is not None
-                self.process.stdin.write(request.encode())
+                self.process.stdin.write(line.encode())
                 self.process.stdin.flush()
-            except BrokenPipeError:
-                self._pids.append(-1)
-            self._changed.wait_for(lambda: bool(self._pids) or self._ended, timeout=60.0)
-            pid = self._pids.pop(0) if self._pids else -1  # none: it ended, or did not answer
+                sent = True
+            except BrokenPipeError:  # its input is closed: it has ended, or is ending
+                sent = False
+            if sent:
+                self._changed.wait_for(lambda: request in self._answers or self._ended, timeout=timeout_s)
+            pid = self._answers.pop(request, -1)
+            ended = self._ended or not sent
+            if pid < 0:
+                self._abandoned.add(request)
         if pid < 0:
-            msg = f'the node fork server ended before it started {module}: {_tail(self.log_path)}'
+            if ended:
+                msg = f'the node fork server ended before it started {module}: {_tail(self.log_path)}'
+            else:
+                msg = f'the node fork server did not start {module} within {timeout_s:g} s: {_tail(self.log_path)}'
             raise OSError(msg)
         try:
             handle = os.pidfd_open(pid)  # this process, whatever becomes of its PID
@@ -310,7 +331,7 @@ def main() -> int:
                     os.close(wake_write)
                     _child(request['module'], request['argv'], request['log'], inherited)
                 children.add(pid)
-                _send(out, {'pid': pid})
+                _send(out, {'id': request['id'], 'pid': pid})
         while children:
             pid, status = os.waitpid(-1, os.WNOHANG)
             if pid == 0:
