@@ -166,13 +166,19 @@ def test_bad_input_is_named(ros_env: dict[str, str], tmp_path: Path) -> None:
         for host, extra in (('live_view', ()), ('recorder', bag), ('composed', ('--engine', 'composed', *bag))):
             line = _one_line_error(_cli(*busy, *extra, env=ros_env))
             assert line.startswith(f'piezo-bench: error: node {host} (pid ') or host == 'composed', line
-            assert f'cannot serve the live view on 127.0.0.1:{port}' in line, line
+            assert line.endswith(f'cannot serve the live view on 127.0.0.1:{port}: the port is in use'), line
     node = subprocess.Popen(
         [sys.executable, '-m', 'piezo_bench.nodes.live_view', '--ros-args', '-p', 'topics:=[/stack/force,/nope]'],
         env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     line = _one_line_error(node, alone=False)
     assert line == 'live_view: error: parameter topics: not frame topics of the bench: /nope'
+    node = subprocess.Popen(
+        [sys.executable, '-m', 'piezo_bench.nodes.live_view', '--ros-args', '-p', 'topics:=[]'],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    line = _one_line_error(node, alone=False)
+    assert line == 'live_view: error: parameter topics: name at least one frame topic to show'
     from piezo_bench.bag import SplitBagWriter
 
     empty = SplitBagWriter(tmp_path / 'empty')
@@ -265,3 +271,44 @@ def test_messages_go_out_in_bursts_and_the_report_after_them(monkeypatch: pytest
     forces = [m['force_N'] for _, m in got['messages']['/stack/force']]
     assert forces == list(np.arange(30.0))
     assert got['messages']['/efficiency/report'] == [(29_000_000, {'done': True})]  # the last sample's time
+
+
+def test_a_fast_run_shows_its_samples_evenly_within_the_budget(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A burst of more display samples than the channel may send shows every k-th of the run,
+    k the least that fits, across all its frames (not the first ones and then nothing)."""
+    import logging
+    import threading
+    import time
+
+    import numpy as np
+
+    from piezo_bench.frames import Frame, encode_cdr
+    from piezo_bench.nodes import live_view
+
+    monkeypatch.setattr(live_view, 'SEND_PERIOD_S', 3600.0)  # no burst but the one asked for
+    port = _free_port()
+    # 1 kHz frames shown at 100 Hz: 20 frames of 100 samples make 200 display samples
+    view = live_view.LiveView('127.0.0.1', port, ['/stack/force'], 100.0, 50.0, logging.getLogger('test'))
+    got: dict[str, Any] = {}
+    client = threading.Thread(target=lambda: got.update(asyncio.run(_watch(port))))
+    client.start()
+    try:
+        channel = view.channels['/stack/force'].base
+        for _ in range(500):
+            if channel.has_sinks():
+                break
+            time.sleep(0.01)
+        for sequence in range(20):
+            values = np.arange(100.0)[None, :] + 100 * sequence
+            view.frame('/stack/force', encode_cdr(Frame(sequence, sequence * 0.1, 1e-3, ('force_N',), values)))
+        allowed = int(view._budgets['/stack/force'].refill(time.monotonic()))
+        view.report('{}')
+    finally:
+        view.stop()
+        client.join(30)
+    forces = [m['force_N'] for _, m in got['messages']['/stack/force']]
+    step = 10 * int(np.ceil(200 / allowed))  # every k-th display sample, k the least that fits
+    while len(range(0, 2000, step)) > allowed:
+        step += 10
+    assert forces == list(np.arange(0.0, 2000.0, step))
+    assert forces[-1] > 1500.0  # the whole run, not its first frames

@@ -63,9 +63,9 @@ SEND_PERIOD_S = 0.1
 #: has no flush, and its stop drops what its network thread has not yet written.
 LINGER_S = 0.2
 #: Most messages a channel sends per second of wall time, by default: the display rate of a
-#: real-time run, which is therefore never thinned (each message costs the view ~60 us in
-#: the SDK's ``log``, and the client as much again; a faster run shows fewer points).
-MAX_RATE_HZ = DEFAULT_DISPLAY_RATE_HZ
+#: real-time run and a fifth more, so that a real-time run is never thinned (a burst that comes
+#: a little early has a little less budget); a faster run shows evenly fewer points.
+MAX_RATE_HZ = 1.2 * DEFAULT_DISPLAY_RATE_HZ
 
 
 def declare_live_view(node: BenchNode, prefix: str = '') -> LiveView:
@@ -83,7 +83,9 @@ def declare_live_view(node: BenchNode, prefix: str = '') -> LiveView:
     max_rate_hz = float(
         declare('max_rate_hz', MAX_RATE_HZ, 'most messages a channel sends per second of wall time', (1.0, 1e6))
     )
-    topics = [str(t) for t in declare('topics', list(DEFAULT_TOPICS), 'frame topics to show')]
+    topics = [str(t) for t in declare('topics', list(DEFAULT_TOPICS), 'frame topics to show') or []]
+    if not topics:  # an empty list parameter comes back as no value at all
+        raise NodeStartupError(f'parameter {prefix}topics: name at least one frame topic to show')
     try:
         view = LiveView(host, port, topics, display_rate_hz, max_rate_hz, node.get_logger())
     except ValueError as exc:
@@ -110,10 +112,11 @@ class LiveView:
                 name='piezo_bench', host=host, port=port, capabilities=[foxglove.Capability.Time]
             )
         except Exception as exc:  # the SDK raises its own error for a port in use or a bad host
-            raise OSError(f'cannot serve the live view on {host}:{port}: {exc}') from None
+            why = 'the port is in use' if 'Address already in use' in str(exc) else str(exc)
+            raise OSError(f'cannot serve the live view on {host}:{port}: {why}') from None
         self.display_rate_hz = display_rate_hz
         self.logger = logger
-        self._thinning = {name: _Thinning(max_rate_hz) for name in view}
+        self._budgets = {name: _Budget(max_rate_hz) for name in view}
         self.channels = {name: foxglove_channel(name) for name in view}
         self._loop = HysteresisLoop() if HYSTERESIS_CHANNEL in view else None
         # the loop's frames by sequence number until their twin comes: header and serialized frame
@@ -122,7 +125,7 @@ class LiveView:
         self._loop_next = 0
         self._sim_time_ns = 0
         self._time_sent_ns = -1
-        self._inbox: list[tuple[Callable[[str, bytes], None], str, bytes]] = []  # (handler, topic, raw)
+        self._inbox: list[tuple[Callable[[str, bytes, list[_Shown]], None], str, bytes]] = []  # (handler, topic, raw)
         self._outbox: list[tuple[Any, bytes, int]] = []  # (channel, JSON, log time)
         self._sent_at = time.monotonic()  # wall clock of the last burst
 
@@ -141,16 +144,18 @@ class LiveView:
         """A serialized ``/efficiency`` message: the running figures, shown at the next burst."""
         self._inbox.append((self._show_efficiency, EFFICIENCY_CHANNEL, raw))
 
-    def _show_frame(self, topic: str, raw: bytes) -> None:
-        """A frame's header decides what goes out; its samples are decoded only for what does
-        (and the current for the loop's charge): most frames of a fast run show nothing."""
+    def _show_frame(self, topic: str, raw: bytes, shown: list[_Shown]) -> None:
+        """Into ``shown``: the frame, by its header, for a channel someone watches (its samples
+        are decoded only if some go out: most frames of a fast run show nothing); and the
+        loop's frame once its twin is in (the current is integrated for every frame)."""
         header = frame_info(raw)
         self._sim_time_ns = max(self._sim_time_ns, round(header.end_s * 1e9))
-        self._log(topic, header, lambda: decode_cdr(raw))
+        if self.channels[topic].base.has_sinks():
+            shown.append((topic, header, lambda: decode_cdr(raw)))
         if self._loop is not None and topic in self._pending:
-            self._join_loop(topic, header, raw)
+            self._join_loop(topic, header, raw, shown)
 
-    def _show_efficiency(self, _: str, raw: bytes) -> None:
+    def _show_efficiency(self, _: str, raw: bytes, shown: list[_Shown]) -> None:
         channel = self.channels[EFFICIENCY_CHANNEL].base
         if not channel.has_sinks():
             return
@@ -159,7 +164,7 @@ class LiveView:
             if sample is not None:
                 self._outbox.append((channel, sample[1], sample[0]))
 
-    def _join_loop(self, topic: str, header: FrameHeader, raw: bytes) -> None:
+    def _join_loop(self, topic: str, header: FrameHeader, raw: bytes, shown: list[_Shown]) -> None:
         """Pair the voltage and the current frame of one sequence number into the loop's frame.
         Each topic's frames come in order, so pairs complete in order too."""
         assert self._loop is not None
@@ -181,34 +186,53 @@ class LiveView:
             voltage_header, voltage_raw = (header, raw) if is_voltage else twin
             current_raw = twin[1] if is_voltage else raw
             charge = self._loop.charge(decode_cdr(current_raw))  # every frame: the integral
-            loop = functools.partial(_loop_frame, voltage_raw, charge)  # called at once, if at all
-            self._log(HYSTERESIS_CHANNEL, voltage_header, loop)
+            if self.channels[HYSTERESIS_CHANNEL].base.has_sinks():
+                shown.append((HYSTERESIS_CHANNEL, voltage_header, functools.partial(_loop_frame, voltage_raw, charge)))
         if (mine or other) and len(self._latest) == 2:  # a frame whose twin was lost (best effort) is not waited for
             passed = min(self._latest.values())
             for pending in (mine, other):
                 for stale in [k for k in pending if k < passed]:
                     del pending[stale]
 
-    def _log(self, name: str, header: FrameHeader, build: Callable[[], Frame]) -> None:
-        """Send a frame's display samples to whoever subscribed the channel, thinned to its
-        budget; ``build`` makes the frame, called only when a sample of it goes out."""
-        channel = self.channels[name].base  # the SDK's own log(): JSON bytes, no re-encoding
-        if not channel.has_sinks():
-            return  # nobody watches: nothing is built
-        thinning = self._thinning[name]
-        step = thinning.step(decimation(header.period_s, self.display_rate_hz), header.n_samples)
-        granted = thinning.take(display_count(header.t0_s, header.period_s, header.n_samples, step))
-        if granted == 0:
-            return  # what the budget drops is not decoded
-        self._outbox.extend((channel, message, log_time) for log_time, message in samples(build(), step, limit=granted))
+    def _log(self, shown: list[_Shown], now: float) -> None:
+        """The display samples of a burst's frames into the outbox: per channel every
+        ``step``-th sample of the run, ``step`` the display rate's or, where that would exceed
+        the channel's budget, the least multiple of it that does not (so that a fast run shows
+        its samples evenly spaced, however few); a budget that still runs out cuts the tail."""
+        by_channel: dict[str, list[tuple[FrameHeader, Callable[[], Frame]]]] = {}
+        for name, header, build in shown:
+            by_channel.setdefault(name, []).append((header, build))
+        for name, frames in by_channel.items():
+            budget = self._budgets[name]
+            allowed = budget.refill(now)
+            base = decimation(frames[0][0].period_s, self.display_rate_hz)
+            step, wanted = base, _count(frames, base)
+            if wanted > allowed > 0:
+                factor = math.ceil(wanted / allowed)
+                while _count(frames, base * factor) > allowed:
+                    factor += 1
+                step = base * factor
+            channel = self.channels[name].base  # the SDK's own log(): JSON bytes, no re-encoding
+            left = allowed
+            for header, build in frames:
+                if left <= 0:
+                    break
+                n = min(left, display_count(header.t0_s, header.period_s, header.n_samples, step))
+                if n > 0:  # what the budget drops is not decoded
+                    self._outbox.extend((channel, message, t) for t, message in samples(build(), step, limit=n))
+                    left -= n
+            budget.spend(allowed - left)
 
     def send(self) -> None:
         """Show what waits, send it and sim time to the viewer's clock: one burst (see the module
         docstring; handling the frames together costs half what one at a time does)."""
+        now = time.monotonic()
         inbox, self._inbox = self._inbox, []
+        shown: list[_Shown] = []
         for show, topic, raw in inbox:
-            show(topic, raw)
-        self._sent_at = time.monotonic()
+            show(topic, raw, shown)
+        self._log(shown, now)
+        self._sent_at = now
         outbox, self._outbox = self._outbox, []
         for channel, message, log_time in outbox:
             channel.log(message, log_time, None)
@@ -258,36 +282,34 @@ def _loop_frame(voltage_raw: bytes, charge: Any) -> Frame:
     return HysteresisLoop.frame(decode_cdr(voltage_raw), charge)
 
 
-class _Thinning:
-    """How sparsely a channel's samples go out. At least every ``step``-th sample of sim time;
-    when the run goes so fast that more than ``rate_hz`` a second of wall time would go out,
-    evenly more sparsely (measured over a quarter second); a token bucket of a fifth of a
-    second's worth catches what is left of the bursts (frames come several to a poll)."""
+#: A frame of a burst to show on a channel: (channel, its header, what decodes it).
+_Shown = tuple[str, FrameHeader, Callable[[], Frame]]
+
+
+def _count(frames: list[tuple[FrameHeader, Callable[[], Frame]]], step: int) -> int:
+    return sum(display_count(h.t0_s, h.period_s, h.n_samples, step) for h, _ in frames)
+
+
+class _Budget:
+    """How many messages a channel may send at a burst: ``rate_hz`` a second of wall time on
+    average, a token bucket that holds four bursts' worth (a burst that holds more frames
+    than most, its channel's frames late for the one before, sends what that one saved) and
+    starts with one."""
 
     def __init__(self, rate_hz: float) -> None:
         self.rate_hz = rate_hz
-        self.factor = 1
-        self._since = time.monotonic()
-        self._samples = 0
-        self._tokens = rate_hz / 5.0
-        self._last = self._since
+        self.capacity = max(1.0, 4.0 * rate_hz * SEND_PERIOD_S)
+        self.tokens = max(1.0, rate_hz * SEND_PERIOD_S)
+        self._last = time.monotonic()
 
-    def step(self, base_step: int, n_samples: int) -> int:
-        now = time.monotonic()
-        self._samples += n_samples
-        if now - self._since >= 0.25:
-            wanted = self._samples / base_step / (now - self._since)  # messages a second at base_step
-            self.factor = max(1, math.ceil(wanted / self.rate_hz))
-            self._since, self._samples = now, 0
-        return base_step * self.factor
-
-    def take(self, wanted: int) -> int:
-        now = time.monotonic()
-        self._tokens = min(self.rate_hz / 5.0, self._tokens + (now - self._last) * self.rate_hz)
+    def refill(self, now: float) -> int:
+        """The messages allowed at ``now``."""
+        self.tokens = min(self.capacity, self.tokens + (now - self._last) * self.rate_hz)
         self._last = now
-        granted = min(wanted, int(self._tokens))
-        self._tokens -= granted
-        return granted
+        return int(self.tokens)
+
+    def spend(self, n: int) -> None:
+        self.tokens -= n
 
 
 def main(args: list[str] | None = None) -> int:
