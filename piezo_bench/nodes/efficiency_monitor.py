@@ -51,6 +51,7 @@ class EfficiencyMonitorNode(BenchNode):
         self._period: float | None = None
         self._total_frames: int | None = None
         self._report_sent = False
+        self._live_is_current = False  # the last running figures published are those of the latest frame
         self.enable_credits()
         self.diag_pub = self.create_publisher(DiagnosticArray, '/efficiency', topic_qos('/efficiency'))
         self.report_pub = self.create_publisher(String, '/efficiency/report', topic_qos('/efficiency/report'))
@@ -96,7 +97,8 @@ class EfficiencyMonitorNode(BenchNode):
         self._t_last = energy.t0_s + (energy.n_samples - 1) * energy.period_s
         self.last_sequence = sequence
         self.send_credit(sequence)
-        if sequence % self.diagnostic_every == 0:
+        self._live_is_current = sequence % self.diagnostic_every == 0
+        if self._live_is_current:
             self._publish_live()
         self._maybe_finish()
 
@@ -132,7 +134,8 @@ class EfficiencyMonitorNode(BenchNode):
         report = self.build_report()
         self.report_pub.publish(String(data=json.dumps(json_safe(report))))
         self._report_sent = True
-        self._publish_live()
+        if not self._live_is_current:  # the running figures of the end, once
+            self._publish_live()
         self.get_logger().info('final efficiency report published')
 
     def build_report(self) -> dict[str, Any]:
