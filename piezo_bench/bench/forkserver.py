@@ -41,6 +41,8 @@ import traceback
 from pathlib import Path
 from typing import IO, Any
 
+from .logs import log_lines
+
 __all__ = ['SPAWN_TIMEOUT_S', 'UNKNOWN_STATUS', 'ForkServer', 'ForkedProcess', 'main']
 
 #: The exit status of a child that ended after its server: the status was not seen.
@@ -222,9 +224,8 @@ class ForkedProcess:
 
 
 def _tail(path: Path, lines: int = 3) -> str:
-    try:
-        text = path.read_text(errors='replace').strip().splitlines()
-    except OSError:
+    text = log_lines(path)
+    if text is None:
         return 'no log'
     return ' | '.join(text[-lines:]) or 'its log is empty'
 

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from .forkserver import ForkedProcess, ForkServer
+from .logs import log_lines
 
 __all__ = ['NodeProcess', 'composed_command', 'node_command', 'param_text', 'write_parameters_file']
 
@@ -147,11 +148,7 @@ class NodeProcess:
         """What the node said of its end: its own ``NAME: error: ...`` line if it wrote one
         (a node that stops itself does, and rclpy then logs the exception's traceback after
         it), else the last ``lines`` lines of its log."""
-        try:
-            text = self.log_path.read_text(errors='replace').strip().splitlines()
-        except OSError:
-            return ''
-        useful = [line for line in text if 'RTPS_TRANSPORT_SHM' not in line]
+        useful = [line for line in log_lines(self.log_path) or [] if 'RTPS_TRANSPORT_SHM' not in line]
         own_words = [line for line in useful if ': error: ' in line]
         return own_words[-1] if own_words else '\n'.join(useful[-lines:])
 

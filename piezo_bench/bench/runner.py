@@ -30,6 +30,7 @@ from ..foxglove_view import CIRCUIT_TOPICS, DEFAULT_TOPICS
 from ..frames import CREDIT_WINDOW_FRAMES
 from ..share import config_dir, share_file
 from .forkserver import ForkServer
+from .logs import log_lines
 from .processes import NodeProcess, composed_command, node_command, param_text, write_parameters_file
 
 if TYPE_CHECKING:  # rclpy loads when a run starts, not with the CLI
@@ -488,10 +489,7 @@ class BenchRunner:
 
 
 def _last_line(path: Path) -> str:
-    try:
-        lines = path.read_text(errors='replace').strip().splitlines()
-    except OSError:
-        return ''
+    lines = log_lines(path)
     return lines[-1] if lines else ''
 
 
