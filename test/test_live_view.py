@@ -233,12 +233,20 @@ def test_display_samples_stay_on_the_runs_grid_and_a_limit_only_cuts_the_tail(t0
         assert samples(frame, step, limit=limit) == every[:limit]
 
 
+def _wait_for_a_viewer(channel: Any) -> None:
+    import time
+
+    deadline = time.monotonic() + 60.0
+    while not channel.has_sinks():
+        assert time.monotonic() < deadline, 'the test client never subscribed'
+        time.sleep(0.01)
+
+
 def test_messages_go_out_in_bursts_and_the_report_after_them(monkeypatch: pytest.MonkeyPatch) -> None:
     """What the view is handed waits for the next burst (one wake-up of the server and the
     viewer for many messages); the final report sends what waits first, then itself."""
     import logging
     import threading
-    import time
 
     import numpy as np
 
@@ -249,22 +257,18 @@ def test_messages_go_out_in_bursts_and_the_report_after_them(monkeypatch: pytest
     port = _free_port()
     view = live_view.LiveView('127.0.0.1', port, ['/stack/force'], 1000.0, 1e6, logging.getLogger('test'))
     got: dict[str, Any] = {}
-    client = threading.Thread(target=lambda: got.update(asyncio.run(_watch(port))))
+    client = threading.Thread(target=lambda: got.update(asyncio.run(_watch(port, keep=31))))
     client.start()
     try:
-        channel = view.channels['/stack/force'].base
-        for _ in range(500):
-            if channel.has_sinks():
-                break
-            time.sleep(0.01)
-        assert channel.has_sinks()
+        _wait_for_a_viewer(view.channels['/stack/force'].base)
         for sequence in range(3):
             values = np.arange(10.0)[None, :] + 10 * sequence
             view.frame('/stack/force', encode_cdr(Frame(sequence, sequence * 0.01, 1e-3, ('force_N',), values)))
+        view.send_if_due()
         assert view.waiting == 3  # the frames, not yet shown
-        time.sleep(0.3)
         view.report(json.dumps({'done': True}))
         assert view.waiting == 0
+        client.join(60)  # it has all 31 messages: no race with the stop
     finally:
         view.stop()
         client.join(30)
@@ -278,7 +282,6 @@ def test_a_fast_run_shows_its_samples_evenly_within_the_budget(monkeypatch: pyte
     k the least that fits, across all its frames (not the first ones and then nothing)."""
     import logging
     import threading
-    import time
 
     import numpy as np
 
@@ -289,26 +292,22 @@ def test_a_fast_run_shows_its_samples_evenly_within_the_budget(monkeypatch: pyte
     port = _free_port()
     # 1 kHz frames shown at 100 Hz: 20 frames of 100 samples make 200 display samples
     view = live_view.LiveView('127.0.0.1', port, ['/stack/force'], 100.0, 50.0, logging.getLogger('test'))
+    budget = view._budgets['/stack/force']
+    budget.tokens, budget.rate_hz = 37.0, 0.0  # this burst may send 37 messages
     got: dict[str, Any] = {}
-    client = threading.Thread(target=lambda: got.update(asyncio.run(_watch(port))))
+    client = threading.Thread(target=lambda: got.update(asyncio.run(_watch(port, keep=35))))
     client.start()
     try:
-        channel = view.channels['/stack/force'].base
-        for _ in range(500):
-            if channel.has_sinks():
-                break
-            time.sleep(0.01)
+        _wait_for_a_viewer(view.channels['/stack/force'].base)
         for sequence in range(20):
             values = np.arange(100.0)[None, :] + 100 * sequence
             view.frame('/stack/force', encode_cdr(Frame(sequence, sequence * 0.1, 1e-3, ('force_N',), values)))
-        allowed = int(view._budgets['/stack/force'].refill(time.monotonic()))
         view.report('{}')
+        client.join(60)
     finally:
         view.stop()
         client.join(30)
     forces = [m['force_N'] for _, m in got['messages']['/stack/force']]
-    step = 10 * int(np.ceil(200 / allowed))  # every k-th display sample, k the least that fits
-    while len(range(0, 2000, step)) > allowed:
-        step += 10
-    assert forces == list(np.arange(0.0, 2000.0, step))
-    assert forces[-1] > 1500.0  # the whole run, not its first frames
+    # 200 display samples (every 10th) do not fit 37; every 6th of them (every 60th sample), 34, do
+    assert forces == list(np.arange(0.0, 2000.0, 60.0))
+    assert forces[-1] == 1980.0  # the whole run, not its first frames

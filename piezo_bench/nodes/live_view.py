@@ -13,7 +13,8 @@ follows sim time. Two hosts feed it:
   ... --bag DIR --live`` does this).
 
 Either way a viewer that cannot keep up loses display samples, never bench frames. What the
-view is handed it shows and sends in bursts, every `SEND_PERIOD_S` of wall time. Each send
+view is handed it shows and sends in bursts, every `SEND_PERIOD_S` of wall time (its host
+calls `send_if_due` on a timer too, so that a run that stalls still shows its last frames). Each send
 wakes the SDK's network thread and the viewer: on a machine the bench keeps busy, one wake-up
 for a burst cost a tenth of one for each message (measured: 280 messages, 0.0015 s of CPU in
 the server's process against 0.02 s). And a host that hands over frames between its own
@@ -63,8 +64,9 @@ SEND_PERIOD_S = 0.1
 #: has no flush, and its stop drops what its network thread has not yet written.
 LINGER_S = 0.2
 #: Most messages a channel sends per second of wall time, by default: the display rate of a
-#: real-time run and a fifth more, so that a real-time run is never thinned (a burst that comes
-#: a little early has a little less budget); a faster run shows evenly fewer points.
+#: real-time run and a fifth more, so that a real-time run is never thinned (a burst that
+#: comes late holds more frames than the budget of one period, and budgets are whole
+#: messages); a faster run shows evenly fewer points.
 MAX_RATE_HZ = 1.2 * DEFAULT_DISPLAY_RATE_HZ
 
 
@@ -131,31 +133,37 @@ class LiveView:
 
     @property
     def waiting(self) -> int:
-        """Frames, running figures and messages that wait for the next burst."""
-        return len(self._inbox) + len(self._outbox)
+        """Frames and running figures handed over and not yet shown."""
+        return len(self._inbox)
 
     def frame(self, topic: str, raw: bytes) -> None:
-        """One serialized frame of ``topic`` (one of `topics`), shown at the next burst."""
-        self._inbox.append((self._show_frame, topic, raw))
-        if time.monotonic() - self._sent_at >= SEND_PERIOD_S:
-            self.send()
+        """One serialized frame of ``topic`` (one of `topics`), shown at the next burst (this
+        call's, if one is due)."""
+        self._inbox.append((self._collect_frame, topic, raw))
+        self.send_if_due()
 
     def efficiency(self, raw: bytes) -> None:
         """A serialized ``/efficiency`` message: the running figures, shown at the next burst."""
-        self._inbox.append((self._show_efficiency, EFFICIENCY_CHANNEL, raw))
+        self._inbox.append((self._collect_efficiency, EFFICIENCY_CHANNEL, raw))
 
-    def _show_frame(self, topic: str, raw: bytes, shown: list[_Shown]) -> None:
-        """Into ``shown``: the frame, by its header, for a channel someone watches (its samples
+    def send_if_due(self) -> None:
+        """A burst, if something waits and the last one is `SEND_PERIOD_S` old."""
+        if self._inbox and time.monotonic() - self._sent_at >= SEND_PERIOD_S:
+            self.send()
+
+    def _collect_frame(self, topic: str, raw: bytes, to_show: list[_Shown]) -> None:
+        """Into ``to_show``: the frame, by its header, for a channel someone watches (its samples
         are decoded only if some go out: most frames of a fast run show nothing); and the
         loop's frame once its twin is in (the current is integrated for every frame)."""
         header = frame_info(raw)
         self._sim_time_ns = max(self._sim_time_ns, round(header.end_s * 1e9))
         if self.channels[topic].base.has_sinks():
-            shown.append((topic, header, lambda: decode_cdr(raw)))
+            to_show.append((topic, header, lambda: decode_cdr(raw)))
         if self._loop is not None and topic in self._pending:
-            self._join_loop(topic, header, raw, shown)
+            self._join_loop(topic, header, raw, to_show)
 
-    def _show_efficiency(self, _: str, raw: bytes, shown: list[_Shown]) -> None:
+    def _collect_efficiency(self, _: str, raw: bytes, to_show: list[_Shown]) -> None:
+        """The running figures go out as they are: a few a second, never thinned."""
         channel = self.channels[EFFICIENCY_CHANNEL].base
         if not channel.has_sinks():
             return
@@ -164,7 +172,7 @@ class LiveView:
             if sample is not None:
                 self._outbox.append((channel, sample[1], sample[0]))
 
-    def _join_loop(self, topic: str, header: FrameHeader, raw: bytes, shown: list[_Shown]) -> None:
+    def _join_loop(self, topic: str, header: FrameHeader, raw: bytes, to_show: list[_Shown]) -> None:
         """Pair the voltage and the current frame of one sequence number into the loop's frame.
         Each topic's frames come in order, so pairs complete in order too."""
         assert self._loop is not None
@@ -187,20 +195,23 @@ class LiveView:
             current_raw = twin[1] if is_voltage else raw
             charge = self._loop.charge(decode_cdr(current_raw))  # every frame: the integral
             if self.channels[HYSTERESIS_CHANNEL].base.has_sinks():
-                shown.append((HYSTERESIS_CHANNEL, voltage_header, functools.partial(_loop_frame, voltage_raw, charge)))
+                to_show.append(
+                    (HYSTERESIS_CHANNEL, voltage_header, functools.partial(_loop_frame, voltage_raw, charge))
+                )
         if (mine or other) and len(self._latest) == 2:  # a frame whose twin was lost (best effort) is not waited for
             passed = min(self._latest.values())
             for pending in (mine, other):
                 for stale in [k for k in pending if k < passed]:
                     del pending[stale]
 
-    def _log(self, shown: list[_Shown], now: float) -> None:
+    def _queue_samples(self, to_show: list[_Shown], now: float) -> None:
         """The display samples of a burst's frames into the outbox: per channel every
         ``step``-th sample of the run, ``step`` the display rate's or, where that would exceed
         the channel's budget, the least multiple of it that does not (so that a fast run shows
-        its samples evenly spaced, however few); a budget that still runs out cuts the tail."""
+        its samples evenly spaced within the burst, however few); a budget that still runs out
+        cuts the tail."""
         by_channel: dict[str, list[tuple[FrameHeader, Callable[[], Frame]]]] = {}
-        for name, header, build in shown:
+        for name, header, build in to_show:
             by_channel.setdefault(name, []).append((header, build))
         for name, frames in by_channel.items():
             budget = self._budgets[name]
@@ -228,10 +239,10 @@ class LiveView:
         docstring; handling the frames together costs half what one at a time does)."""
         now = time.monotonic()
         inbox, self._inbox = self._inbox, []
-        shown: list[_Shown] = []
-        for show, topic, raw in inbox:
-            show(topic, raw, shown)
-        self._log(shown, now)
+        to_show: list[_Shown] = []
+        for collect, topic, raw in inbox:
+            collect(topic, raw, to_show)
+        self._queue_samples(to_show, now)
         self._sent_at = now
         outbox, self._outbox = self._outbox, []
         for channel, message, log_time in outbox:
@@ -245,12 +256,15 @@ class LiveView:
         self.send()  # ... and the clock at the run's end
         self.channels[REPORT_CHANNEL].log(text.encode(), log_time=self._sim_time_ns)
 
-    def stop(self) -> None:
-        """Send what waits and stop; a connected viewer gets `LINGER_S` to receive it first."""
-        self.send()
-        if any(channel.base.has_sinks() for channel in self.channels.values()):
-            time.sleep(LINGER_S)
-        self.server.stop()
+    def stop(self, linger: bool = True) -> None:
+        """Send what waits and stop; a connected viewer gets `LINGER_S` to receive it first
+        (``linger``). The server stops even if the last burst fails."""
+        try:
+            self.send()
+            if linger and any(channel.base.has_sinks() for channel in self.channels.values()):
+                time.sleep(LINGER_S)
+        finally:
+            self.server.stop()
 
 
 class LiveViewNode(BenchNode):
@@ -272,6 +286,7 @@ class LiveViewNode(BenchNode):
         self.create_subscription(
             String, REPORT_CHANNEL, lambda msg: self.view.report(msg.data), topic_qos(REPORT_CHANNEL)
         )
+        self.create_timer(SEND_PERIOD_S, self.view.send_if_due, clock=self._wall_clock)
 
     def close(self) -> None:
         self.take_everything()  # what arrived before the stop is shown too, the final report included

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
@@ -74,9 +75,13 @@ class RecorderNode(BenchNode):
             raise NodeStartupError(f'parameter topics: not bench topics: {", ".join(unknown)}')
         self.view: LiveView | None = None
         if live:  # before the bag: a port in use leaves no empty bag behind
-            from .live_view import declare_live_view
+            from .live_view import SEND_PERIOD_S, declare_live_view
 
             self.view = declare_live_view(self, 'live.')
+            # a burst even when no frame comes: a run that stalls shows its last frames
+            self.create_timer(
+                SEND_PERIOD_S, lambda: self._in_view(lambda view: view.send_if_due()), clock=self._wall_clock
+            )
         try:
             self.bag = SplitBagWriter(bag_path, storage)
         except BagError as exc:
@@ -123,7 +128,6 @@ class RecorderNode(BenchNode):
     def _other_callback(self, topic: str) -> Any:
         def on_message(raw: bytes) -> None:
             self.bag.write(topic, self._sim_time_ns, raw)
-            self._show(topic, raw)
             if topic == '/bench/config':
                 self._store_config(raw)
             elif topic == '/bench/end':
@@ -134,27 +138,37 @@ class RecorderNode(BenchNode):
             elif topic == '/efficiency/report':
                 self._report_recorded = True
                 self._credit()
+            self._show(topic, raw)  # after the credit: the view's last burst does not delay the run's end
 
         return on_message
 
     def _show(self, topic: str, raw: bytes) -> None:
-        """Hand the live view what it shows; a view that fails stops, the recording goes on."""
-        if self.view is None:
-            return
-        try:
-            if topic in self.view.topics:
-                self.view.frame(topic, raw)
+        """Hand the live view what it shows."""
+
+        def show(view: LiveView) -> None:
+            if topic in view.topics:
+                view.frame(topic, raw)
             elif topic == '/efficiency':
-                self.view.efficiency(raw)
+                view.efficiency(raw)
             elif topic == '/efficiency/report':
                 from rclpy.serialization import deserialize_message
 
-                self.view.report(deserialize_message(raw, String).data)
+                view.report(deserialize_message(raw, String).data)
+
+        self._in_view(show)
+
+    def _in_view(self, action: Callable[[LiveView], None]) -> None:
+        """Do ``action`` with the live view, if there is one; a view that fails stops at once
+        (no lingering for its viewer), and the recording goes on."""
+        if self.view is None:
+            return
+        try:
+            action(self.view)
         except Exception as exc:  # the view's, never the bag's
             self.get_logger().warning(f'live view stopped ({type(exc).__name__}: {exc}); the recording goes on')
             view, self.view = self.view, None
             with contextlib.suppress(Exception):
-                view.stop()
+                view.stop(linger=False)
 
     def _store_config(self, raw: bytes) -> None:
         from rclpy.serialization import deserialize_message
@@ -188,7 +202,10 @@ class RecorderNode(BenchNode):
         finally:
             self.bag.close()
             if self.view is not None:  # after the bag: the final report went out to it first
-                self.view.stop()
+                try:
+                    self.view.stop()
+                except Exception as exc:  # the bag is closed and whole: the view's end fails nothing
+                    self.get_logger().warning(f'live view ended with an error ({type(exc).__name__}: {exc})')
         self.get_logger().info(f'bag closed: {self.bag.path}')
 
 
