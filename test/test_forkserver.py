@@ -139,11 +139,9 @@ def test_no_node_outlives_its_server(ros_env: dict[str, str], tmp_path: Path) ->
     assert not Path(f'/proc/{orphan.pid}').exists()
 
 
-def test_a_spawn_the_server_answers_late_fails_and_its_child_never_runs(
-    ros_env: dict[str, str], tmp_path: Path
-) -> None:
-    """A stalled server (stopped here): the spawn gives up with its own error; the child the
-    server forks once it goes on is killed as it is announced, and the next spawn gets its own."""
+def test_a_spawn_the_server_answers_late_fails_and_its_child_is_killed(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """A stalled server (stopped here): the spawn gives up with its own error and cancels its
+    request; the server kills the child it forks once it goes on, and the next spawn gets its own."""
     server = ForkServer(['piezo_bench.nodes.harvester'], ros_env, tmp_path / 'server.log')
     try:
         time.sleep(1.0)  # past its imports: it reads requests

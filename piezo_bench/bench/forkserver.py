@@ -21,8 +21,9 @@ files still start each node by its executable.
 
 Protocol (one JSON object per line): the runner writes ``{"id", "module", "argv", "log"}``;
 the server answers ``{"id", "pid"}`` for each, and ``{"exited": pid, "code": code}`` when a
-child ends (``code`` as `subprocess.Popen.returncode`: negative for a signal). A child whose
-answer comes after its spawn gave up waiting is killed as it is announced.
+child ends (``code`` as `subprocess.Popen.returncode`: negative for a signal). A spawn that
+gives up waiting writes ``{"cancel": id}``: the server kills that child if it has forked it
+(it is the one that reaps it, so the PID is still that child's).
 """
 
 from __future__ import annotations
@@ -87,12 +88,13 @@ class ForkServer:
                     message = json.loads(line)
                 except ValueError:
                     continue  # not the protocol's (a module that printed while imported)
+                if not isinstance(message, dict) or not ({'pid', 'exited'} & message.keys()):
+                    continue
                 with self._changed:
                     if 'pid' in message:
                         request, pid = int(message['id']), int(message['pid'])
-                        if request in self._abandoned:  # nobody runs it: it must not run
-                            with contextlib.suppress(ProcessLookupError):
-                                os.kill(pid, signal.SIGKILL)  # the server's unreaped child: its PID
+                        if request in self._abandoned:  # cancelled: the server kills it
+                            self._abandoned.discard(request)
                         else:
                             self._answers[request] = pid
                     else:
@@ -127,8 +129,11 @@ class ForkServer:
                 self._changed.wait_for(lambda: request in self._answers or self._ended, timeout=timeout_s)
             pid = self._answers.pop(request, -1)
             ended = self._ended or not sent
-            if pid < 0:
+            if pid < 0 and not ended:  # it may still fork it: it must not run
                 self._abandoned.add(request)
+                with contextlib.suppress(BrokenPipeError, OSError):
+                    self.process.stdin.write((json.dumps({'cancel': request}) + '\n').encode())
+                    self.process.stdin.flush()
         if pid < 0:
             if ended:
                 msg = f'the node fork server ended before it started {module}: {_tail(self.log_path)}'
@@ -310,6 +315,7 @@ def main() -> int:
     buffered = b''
     open_input = True
     children: set[int] = set()
+    requests: dict[int, int] = {}  # request id -> PID of its unreaped child
     closed_at: float | None = None  # when the input closed with children still running
     while open_input or children:
         if not open_input and children:
@@ -324,6 +330,11 @@ def main() -> int:
             *lines, buffered = buffered.split(b'\n')
             for line in lines:
                 request = json.loads(line)
+                if 'cancel' in request:  # a spawn that gave up waiting: its child must not run
+                    cancelled = requests.get(int(request['cancel']))
+                    if cancelled is not None:
+                        os.kill(cancelled, signal.SIGKILL)  # unreaped: still that child
+                    continue
                 sys.stdout.flush()
                 sys.stderr.flush()
                 pid = os.fork()
@@ -332,12 +343,14 @@ def main() -> int:
                     os.close(wake_write)
                     _child(request['module'], request['argv'], request['log'], inherited)
                 children.add(pid)
+                requests[int(request['id'])] = pid
                 _send(out, {'id': request['id'], 'pid': pid})
         while children:
             pid, status = os.waitpid(-1, os.WNOHANG)
             if pid == 0:
                 break
             children.discard(pid)
+            requests = {k: v for k, v in requests.items() if v != pid}
             _send(out, {'exited': pid, 'code': os.waitstatus_to_exitcode(status)})
     return 0
 
