@@ -4,11 +4,13 @@ the exported MCAP read back with the mcap library, and the shipped layout."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import socket
 import struct
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -167,18 +169,15 @@ def test_bad_input_is_named(ros_env: dict[str, str], tmp_path: Path) -> None:
             line = _one_line_error(_cli(*busy, *extra, env=ros_env))
             assert line.startswith(f'piezo-bench: error: node {host} (pid ') or host == 'composed', line
             assert line.endswith(f'cannot serve the live view on 127.0.0.1:{port}: the port is in use'), line
-    node = subprocess.Popen(
-        [sys.executable, '-m', 'piezo_bench.nodes.live_view', '--ros-args', '-p', 'topics:=[/stack/force,/nope]'],
-        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    line = _one_line_error(node, alone=False)
-    assert line == 'live_view: error: parameter topics: not frame topics of the bench: /nope'
-    node = subprocess.Popen(
-        [sys.executable, '-m', 'piezo_bench.nodes.live_view', '--ros-args', '-p', 'topics:=[]'],
-        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    line = _one_line_error(node, alone=False)
-    assert line == 'live_view: error: parameter topics: name at least one frame topic to show'
+    for topics, error in (
+        ('[/stack/force,/nope]', 'not frame topics of the bench: /nope'),
+        ('[]', 'name at least one frame topic to show'),
+    ):
+        node = subprocess.Popen(
+            [sys.executable, '-m', 'piezo_bench.nodes.live_view', '--ros-args', '-p', f'topics:={topics}'],
+            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        assert _one_line_error(node, alone=False) == f'live_view: error: parameter topics: {error}'
     from piezo_bench.bag import SplitBagWriter
 
     empty = SplitBagWriter(tmp_path / 'empty')
@@ -233,81 +232,73 @@ def test_display_samples_stay_on_the_runs_grid_and_a_limit_only_cuts_the_tail(t0
         assert samples(frame, step, limit=limit) == every[:limit]
 
 
-def _wait_for_a_viewer(channel: Any) -> None:
+@contextlib.contextmanager
+def _force_view(
+    monkeypatch: pytest.MonkeyPatch, display_rate_hz: float, max_rate_hz: float, keep: int
+) -> Iterator[tuple[Any, dict[str, Any]]]:
+    """An in-process live view of ``/stack/force`` that sends no burst but those asked for, and
+    a test client that has subscribed; yields the view and what the client got, complete once
+    it has ``keep`` messages (waited for before the view stops: no race with the stop)."""
+    import logging
+    import threading
     import time
 
-    deadline = time.monotonic() + 60.0
-    while not channel.has_sinks():
-        assert time.monotonic() < deadline, 'the test client never subscribed'
-        time.sleep(0.01)
+    from piezo_bench.nodes import live_view
+
+    monkeypatch.setattr(live_view, 'SEND_PERIOD_S', 3600.0)
+    port = _free_port()
+    view = live_view.LiveView('127.0.0.1', port, ['/stack/force'], display_rate_hz, max_rate_hz, logging.getLogger())
+    got: dict[str, Any] = {}
+    client = threading.Thread(target=lambda: got.update(asyncio.run(_watch(port, keep=keep))))
+    client.start()
+    try:
+        deadline = time.monotonic() + 60.0
+        while not view.channels['/stack/force'].base.has_sinks():
+            assert time.monotonic() < deadline, 'the test client never subscribed'
+            time.sleep(0.01)
+        yield view, got
+        client.join(60)
+    finally:
+        view.stop()
+        client.join(30)
+
+
+def _force_frame(sequence: int, n_samples: int) -> bytes:
+    """Frame ``sequence`` of a 1 kHz force that counts its samples: sample k of the run is k N."""
+    import numpy as np
+
+    from piezo_bench.frames import Frame, encode_cdr
+
+    values = np.arange(n_samples, dtype=np.float64)[None, :] + n_samples * sequence
+    return encode_cdr(Frame(sequence, sequence * n_samples * 1e-3, 1e-3, ('force_N',), values))
 
 
 def test_messages_go_out_in_bursts_and_the_report_after_them(monkeypatch: pytest.MonkeyPatch) -> None:
     """What the view is handed waits for the next burst (one wake-up of the server and the
     viewer for many messages); the final report sends what waits first, then itself."""
-    import logging
-    import threading
-
-    import numpy as np
-
-    from piezo_bench.frames import Frame, encode_cdr
-    from piezo_bench.nodes import live_view
-
-    monkeypatch.setattr(live_view, 'SEND_PERIOD_S', 3600.0)  # no burst but the one asked for
-    port = _free_port()
-    view = live_view.LiveView('127.0.0.1', port, ['/stack/force'], 1000.0, 1e6, logging.getLogger('test'))
-    got: dict[str, Any] = {}
-    client = threading.Thread(target=lambda: got.update(asyncio.run(_watch(port, keep=31))))
-    client.start()
-    try:
-        _wait_for_a_viewer(view.channels['/stack/force'].base)
+    with _force_view(monkeypatch, 1000.0, 1e6, keep=31) as (view, got):
         for sequence in range(3):
-            values = np.arange(10.0)[None, :] + 10 * sequence
-            view.frame('/stack/force', encode_cdr(Frame(sequence, sequence * 0.01, 1e-3, ('force_N',), values)))
+            view.frame('/stack/force', _force_frame(sequence, 10))
         view.send_if_due()
         assert view.waiting == 3  # the frames, not yet shown
         view.report(json.dumps({'done': True}))
         assert view.waiting == 0
-        client.join(60)  # it has all 31 messages: no race with the stop
-    finally:
-        view.stop()
-        client.join(30)
     forces = [m['force_N'] for _, m in got['messages']['/stack/force']]
-    assert forces == list(np.arange(30.0))
+    assert forces == [float(k) for k in range(30)]
     assert got['messages']['/efficiency/report'] == [(29_000_000, {'done': True})]  # the last sample's time
 
 
 def test_a_fast_run_shows_its_samples_evenly_within_the_budget(monkeypatch: pytest.MonkeyPatch) -> None:
     """A burst of more display samples than the channel may send shows every k-th of the run,
     k the least that fits, across all its frames (not the first ones and then nothing)."""
-    import logging
-    import threading
-
-    import numpy as np
-
-    from piezo_bench.frames import Frame, encode_cdr
-    from piezo_bench.nodes import live_view
-
-    monkeypatch.setattr(live_view, 'SEND_PERIOD_S', 3600.0)  # no burst but the one asked for
-    port = _free_port()
     # 1 kHz frames shown at 100 Hz: 20 frames of 100 samples make 200 display samples
-    view = live_view.LiveView('127.0.0.1', port, ['/stack/force'], 100.0, 50.0, logging.getLogger('test'))
-    budget = view._budgets['/stack/force']
-    budget.tokens, budget.rate_hz = 37.0, 0.0  # this burst may send 37 messages
-    got: dict[str, Any] = {}
-    client = threading.Thread(target=lambda: got.update(asyncio.run(_watch(port, keep=35))))
-    client.start()
-    try:
-        _wait_for_a_viewer(view.channels['/stack/force'].base)
+    with _force_view(monkeypatch, 100.0, 50.0, keep=35) as (view, got):
+        budget = view._budgets['/stack/force']
+        budget.tokens, budget.rate_hz = 37.0, 0.0  # this burst may send 37 messages
         for sequence in range(20):
-            values = np.arange(100.0)[None, :] + 100 * sequence
-            view.frame('/stack/force', encode_cdr(Frame(sequence, sequence * 0.1, 1e-3, ('force_N',), values)))
+            view.frame('/stack/force', _force_frame(sequence, 100))
         view.report('{}')
-        client.join(60)
-    finally:
-        view.stop()
-        client.join(30)
     forces = [m['force_N'] for _, m in got['messages']['/stack/force']]
     # 200 display samples (every 10th) do not fit 37; every 6th of them (every 60th sample), 34, do
-    assert forces == list(np.arange(0.0, 2000.0, 60.0))
+    assert forces == [float(k) for k in range(0, 2000, 60)]
     assert forces[-1] == 1980.0  # the whole run, not its first frames
