@@ -57,7 +57,11 @@ def _cli_with(mode: str | None, tmp_path: Path, ros_env: dict[str, str]) -> subp
     finally:
         if node is not None:
             node.terminate()
-            node.wait(timeout=10)
+            try:
+                node.wait(timeout=10)
+            except subprocess.TimeoutExpired:  # its DDS teardown hung (seen once in CI): not what is tested
+                node.kill()
+                node.wait(timeout=10)
 
 
 @pytest.mark.parametrize(
