@@ -83,6 +83,22 @@ def solve_play_voltage_into(
     kinks: np.ndarray,
     g: np.ndarray,
 ) -> float:
+    """Solve ``sum_j w_j P_{r_j}[v] = offset + slope * v`` for ``v`` (``slope <= 0``); see
+    `_solve_play_voltage`, which the stepping kernels inline."""
+    return _solve_play_voltage(p, r, w, slope, offset, v_prev, kinks, g)
+
+
+@njit(cache=True, inline='always')
+def _solve_play_voltage(
+    p: np.ndarray,
+    r: np.ndarray,
+    w: np.ndarray,
+    slope: float,
+    offset: float,
+    v_prev: float,
+    kinks: np.ndarray,
+    g: np.ndarray,
+) -> float:
     """Solve ``sum_j w_j P_{r_j}[v] = offset + slope * v`` for ``v`` (``slope <= 0``).
 
     The left side is monotone and piecewise linear in ``v`` with kinks at ``p_j +- r_j``, so
@@ -100,7 +116,13 @@ def solve_play_voltage_into(
     for j in range(n):
         kinks[2 * j] = p[j] - r[j]
         kinks[2 * j + 1] = p[j] + r[j]
-    kinks.sort()
+    for k in range(1, 2 * n):  # in place, by insertion: a handful of kinks, mostly in order
+        x = kinks[k]
+        i = k - 1
+        while i >= 0 and kinks[i] > x:
+            kinks[i + 1] = kinks[i]
+            i -= 1
+        kinks[i + 1] = x
     for k in range(2 * n):
         g[k] = play_sum(kinks[k], p, r, w) - slope * kinks[k] - offset
     last = 2 * n - 1
@@ -214,7 +236,7 @@ def run_steps(
                 # charge balance at the end of the sub-step:
                 # Q_PI(v_h1) = q_p + q_base + charge_row[dvh] * (v_h1 - v_h) / dt
                 slope = charge_row[i_dvh] / sub_s
-                vh_next = solve_play_voltage_into(
+                vh_next = _solve_play_voltage(
                     play_state, thresholds, slopes, slope, qp + q_base - slope * vh, vh, kinks, g_scratch
                 )
                 z[i_dvh] = (vh_next - vh) / sub_s
@@ -281,7 +303,7 @@ REFINE_LEVEL = 14
 MAX_EVENTS_PER_SUBSTEP = 64
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _dot(row: np.ndarray, z: np.ndarray) -> float:
     acc = 0.0
     for c in range(z.size):
@@ -289,27 +311,90 @@ def _dot(row: np.ndarray, z: np.ndarray) -> float:
     return acc
 
 
-@njit(cache=True)
+# Rows of tables are read in place by index (a slice would be a view whose reference count
+# the hot loops would pay for at every block).
+@njit(cache=True, inline='always')
+def _copy(src: np.ndarray, dst: np.ndarray) -> None:
+    """``dst[:] = src``, element by element (a slice is a view, see above)."""
+    for a in range(src.size):
+        dst[a] = src[a]
+
+
+@njit(cache=True, inline='always')
+def _fill(dst: np.ndarray, value: float) -> None:
+    for a in range(dst.size):
+        dst[a] = value
+
+
+@njit(cache=True, inline='always')
+def _dot2(table: np.ndarray, i: int, z: np.ndarray) -> float:
+    """``table[i] . z``."""
+    acc = 0.0
+    for c in range(z.size):
+        acc += table[i, c] * z[c]
+    return acc
+
+
+@njit(cache=True, inline='always')
+def _dot3(table: np.ndarray, i: int, j: int, z: np.ndarray) -> float:
+    """``table[i, j] . z``."""
+    acc = 0.0
+    for c in range(z.size):
+        acc += table[i, j, c] * z[c]
+    return acc
+
+
+@njit(cache=True, inline='always')
 def _first_crossed(guards: np.ndarray, actions: np.ndarray, m: int, z: np.ndarray) -> int:
     """Index of the first guard of mode ``m`` that is > 0 at ``z``, else -1."""
     for g in range(guards.shape[1]):
-        if actions[m, g] != ACTION_NONE and _dot(guards[m, g], z) > 0.0:
+        if actions[m, g] != ACTION_NONE and _dot3(guards, m, g, z) > 0.0:
             return g
     return -1
 
 
-@njit(cache=True)
-def _propagate(phi: np.ndarray, m: int, lv: int, z: np.ndarray, z_out: np.ndarray) -> None:
-    """``z_out = phi[m, lv] z``: one exact block of mode ``m`` at level ``lv``."""
+@njit(cache=True, inline='always')
+def _propagate(phi: np.ndarray, m: int, lv: int, z: np.ndarray, z_out: np.ndarray, ns: int, dt: float) -> None:
+    """``z_out = phi[m, lv] z``: one exact block of mode ``m`` at level ``lv``, ``dt`` long.
+
+    Only the ``ns`` plant rows are multiplied out: the inputs' rows are first-order holds,
+    ``u + dt du`` for the known inputs and ``v_h`` and ``du`` for their slopes."""
     nz = z.size
-    for a in range(nz):
+    for a in range(ns):
         s = 0.0
         for b in range(nz):
             s += phi[m, lv, a, b] * z[b]
         z_out[a] = s
+    held = (nz - ns) // 2  # the known inputs and v_h
+    for k in range(ns, ns + held):
+        z_out[k] = z[k] + dt * z[k + held]
+        z_out[k + held] = z[k + held]
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
+def _flush_energies(
+    forms: np.ndarray, active: np.ndarray, gram: np.ndarray, key: np.ndarray, out: np.ndarray, row: int
+) -> None:
+    """Add to ``out[row]`` the energies of the blocks gathered in ``gram`` (see `_accumulate`)."""
+    if key[2] == 0:
+        return
+    m, lv = key[0], key[1]
+    nz = gram.shape[0]
+    for f in range(forms.shape[2]):
+        if not active[m, f]:
+            continue
+        total = 0.0
+        for a in range(nz):
+            for b in range(a, nz):
+                total += forms[m, lv, f, a, b] * gram[a, b]
+        out[row, f] += total
+    for a in range(nz):
+        for b in range(a, nz):
+            gram[a, b] = 0.0
+    key[2] = 0
+
+
+@njit(cache=True, inline='always')
 def _accumulate(
     forms: np.ndarray,
     active: np.ndarray,
@@ -320,32 +405,46 @@ def _accumulate(
     e: np.ndarray,
     track: bool,
     acc: np.ndarray,
+    energies: bool,
+    gram: np.ndarray,
+    key: np.ndarray,
+    out: np.ndarray,
+    row: int,
 ) -> None:
-    """Into ``acc``: the energies (``acc[:nf]``), terminal charge (``acc[nf]``) and, when
-    ``track``, that charge's sensitivity to ``dv_h`` (``acc[nf + 1]``) of the block that
-    starts at ``z``. ``active[m, f]``: flow ``f`` is not identically zero in mode ``m``; the
-    forms are symmetric, so half of each is summed."""
-    nz = z.size
+    """Account the block of mode ``m`` at level ``lv`` that starts at ``z``: into ``acc`` its
+    terminal charge (``acc[nf]``) and, when ``track``, that charge's sensitivity to ``dv_h``
+    (``acc[nf + 1]``); when ``energies``, its energies into ``out[row]``.
+
+    A block's energy in flow ``f`` is ``z^T W_f z`` (``W_f = forms[m, lv, f]``, symmetric), so
+    the blocks of one mode and level are summed as ``sum_f W_f : sum_k z_k z_k^T``: ``gram``
+    gathers the upper triangle of the second sum (off-diagonal terms twice) for the blocks of
+    ``key = [m, lv, any]``, and `_flush_energies` applies the forms once, when the mode or
+    level changes and at the end of every sample interval. ``active[m, f]``: flow ``f`` is not
+    identically zero in mode ``m``.
+    """
     nf = forms.shape[2]
-    for f in range(nf):
-        if not active[m, f]:
-            continue
-        total = 0.0
-        for a in range(nz):
-            za = z[a]
-            if za == 0.0:
-                continue
-            row = 0.5 * forms[m, lv, f, a, a] * za
-            for b in range(a + 1, nz):
-                row += forms[m, lv, f, a, b] * z[b]
-            total += za * row
-        acc[f] += 2.0 * total
-    acc[nf] += _dot(charge[m, lv], z)
+    acc[nf] += _dot3(charge, m, lv, z)
     if track:
-        acc[nf + 1] += _dot(charge[m, lv], e)
+        acc[nf + 1] += _dot3(charge, m, lv, e)
+    if not energies:
+        return
+    if key[2] != 0 and (key[0] != m or key[1] != lv):
+        _flush_energies(forms, active, gram, key, out, row)
+    key[0] = m
+    key[1] = lv
+    key[2] = 1
+    nz = z.size
+    for a in range(nz):
+        za = z[a]
+        if za == 0.0:
+            continue
+        gram[a, a] += za * za
+        twice = 2.0 * za
+        for b in range(a + 1, nz):
+            gram[a, b] += twice * z[b]
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _apply_action(
     action: int, z: np.ndarray, e: np.ndarray, acc: np.ndarray, constants: np.ndarray, i_l: int, i_vs: int, nf: int
 ) -> int:
@@ -383,7 +482,7 @@ def _apply_action(
     return -1  # stay in the mode
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _preferred_vh(hyst: np.ndarray, rows: np.ndarray, mode: int, z_end: np.ndarray, vh: float) -> float:
     """The ``v_h`` to keep where the charge balance leaves it free (the element in its dead band).
 
@@ -396,12 +495,12 @@ def _preferred_vh(hyst: np.ndarray, rows: np.ndarray, mode: int, z_end: np.ndarr
     """
     if mode != 0 or hyst[7] == 0.0:
         return vh
-    vt = _dot(rows[0], z_end) + z_end[int(hyst[8])]
-    c = _dot(rows[1], z_end)
+    vt = _dot2(rows, 0, z_end) + z_end[int(hyst[8])]
+    c = _dot2(rows, 1, z_end)
     return float(min(max(vh, vt - c), vt + c))
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _crossed(
     guards: np.ndarray,
     actions: np.ndarray,
@@ -431,80 +530,13 @@ def _crossed(
     vh, qp, dv_walk, walked_s, q, qe = hyst[1], hyst[2], hyst[3], hyst[4], hyst[5], hyst[6]
     slope = qe / walked_s
     pref = _preferred_vh(hyst, rows, m, zb, vh)
-    v1 = solve_play_voltage_into(
+    v1 = _solve_play_voltage(
         play_state, thresholds, slopes, slope, qp + q - dv_walk * qe - slope * vh, pref, kinks, g_scratch
     )
     shift = (v1 - vh) / walked_s - dv_walk
     for a in range(zb.size):
         ztmp[a] = zb[a] + shift * eb[a]
     return _first_crossed(guards, actions, m, ztmp) >= 0
-
-
-@njit(cache=True)
-def _circuit_path(
-    phi: np.ndarray,
-    charge: np.ndarray,
-    forms: np.ndarray,
-    active: np.ndarray,
-    guards: np.ndarray,
-    actions: np.ndarray,
-    scan_level: np.ndarray,
-    mode: int,
-    tick0: np.int64,
-    tick_end: np.int64,
-    tick_s: float,
-    z: np.ndarray,
-    e: np.ndarray,
-    track: bool,
-    acc: np.ndarray,
-    zb: np.ndarray,
-    eb: np.ndarray,
-    check: bool,
-    hyst: np.ndarray,
-    rows: np.ndarray,
-    play_state: np.ndarray,
-    thresholds: np.ndarray,
-    slopes: np.ndarray,
-    kinks: np.ndarray,
-    g_scratch: np.ndarray,
-    ztmp: np.ndarray,
-) -> np.int64:
-    """Advance ``z`` (and ``e``) in mode ``mode`` from ``tick0`` towards ``tick_end`` (ticks of
-    ``tick_s``) until a guard is crossed; return the tick reached (the event's instant if one
-    was crossed). ``acc``: energies, charge and its sensitivity to ``dv_h`` over the walk."""
-    levels = phi.shape[1] - 1
-    nf = forms.shape[2]
-    tick = tick0
-    while tick < tick_end:
-        # the largest aligned binary block that fits, no longer than the mode's scan block
-        j = levels - scan_level[mode]
-        while j > 0 and ((tick & ((np.int64(1) << j) - 1)) != 0 or tick + (np.int64(1) << j) > tick_end):
-            j -= 1
-        lv = levels - j
-        for fine in range(lv, levels + 2):
-            step = min(fine, levels)
-            _propagate(phi, mode, step, z, zb)
-            if track:
-                _propagate(phi, mode, step, e, eb)
-            if check and fine <= levels:
-                hyst[4] = (tick + (np.int64(1) << (levels - step)) - tick0) * tick_s
-                hyst[5] = acc[nf] + _dot(charge[mode, step], z)
-                hyst[6] = acc[nf + 1] + _dot(charge[mode, step], e)
-                if _crossed(
-                    guards, actions, mode, zb, eb, hyst, rows, play_state, thresholds, slopes, kinks, g_scratch, ztmp
-                ):
-                    continue  # the crossing is in this block: try its first half
-            _accumulate(forms, active, charge, mode, step, z, e, track, acc)
-            z[:] = zb
-            if track:
-                e[:] = eb
-            tick += np.int64(1) << (levels - step)
-            if fine == lv:
-                break  # the whole block, nothing crossed
-            # bisecting: the first half held no crossing, the second half does; go on
-        else:
-            return tick  # took the finest step that crosses a guard: the event is at its end
-    return tick
 
 
 @njit(cache=True)
@@ -568,6 +600,8 @@ def run_circuit_steps(
     zb = np.zeros(nz)
     eb = np.zeros(nz)
     acc = np.zeros(nf + 4)
+    gram = np.zeros((nz, nz))
+    gram_key = np.zeros(3, dtype=np.int64)
     hyst = np.zeros(9)
     hyst[7] = 1.0 if kind in (KIND_BRIDGE, KIND_SSHI_PARALLEL) else 0.0
     hyst[8] = i_vh
@@ -624,7 +658,7 @@ def run_circuit_steps(
                 detector[4] = seen + 1.0
             # the sub-step in segments, each one mode with one v_h slope: a segment ends at
             # the next block boundary of its mode's scan length, or at an event
-            z[:] = z0
+            _copy(z0, z)
             tick = np.int64(0)
             n_events = 0
             dv = 0.0
@@ -635,54 +669,106 @@ def run_circuit_steps(
                 check = n_events < MAX_EVENTS_PER_SUBSTEP
                 aligned = (tick & ((np.int64(1) << j) - 1)) == 0 and seg_end - tick == np.int64(1) << j
                 z[i_vh] = vh
-                z_seg[:] = z
+                _copy(z, z_seg)
+                whole = False  # the tabled block taken whole, nothing crossed in it
+                seg_level = 0
                 if has_hysteresis and aligned:  # one block: its charge row is in the table
                     seg_level = levels - j
                     seg_s = sub_s / (1 << seg_level)
                     slope = charge[mode, seg_level, i_dvh] / seg_s
-                    q_base = _dot(charge[mode, seg_level], z)
-                    q_base -= charge[mode, seg_level, i_dvh] * z[i_dvh]
-                    pref = vh
-                    if mode == 0 and hyst[7] != 0.0:  # no current: the plant's end does not depend on v_h
-                        _propagate(phi, mode, seg_level, z, zb)
-                        pref = _preferred_vh(hyst, rows, mode, zb, vh)
-                    vh_next = solve_play_voltage_into(
+                    z[i_dvh] = 0.0
+                    q_base = _dot3(charge, mode, seg_level, z)
+                    # the block's end is affine in the slope of v_h: zb(dv) = zb(0) + dv phi[:, dv_h]
+                    _propagate(phi, mode, seg_level, z, zb, ns, seg_s)
+                    pref = _preferred_vh(hyst, rows, mode, zb, vh)  # (mode 0: v_t does not depend on v_h)
+                    vh_next = _solve_play_voltage(
                         play_state, thresholds, slopes, slope, qp + q_base - slope * vh, pref, kinks, g_scratch
                     )
                     dv = (vh_next - vh) / seg_s
-                z[i_dvh] = dv if has_hysteresis else 0.0
-                e[:] = 0.0
-                e[i_dvh] = 1.0
-                acc[:] = 0.0
-                hyst[0] = 1.0 if has_hysteresis else 0.0
-                hyst[1] = vh
-                hyst[2] = qp
-                hyst[3] = dv
-                reached = _circuit_path(
-                    phi, charge, forms, active, guards, actions, scan_level, mode, tick, seg_end, tick_s, z, e,
-                    has_hysteresis, acc, zb, eb, check, hyst, rows, play_state, thresholds, slopes, kinks,
-                    g_scratch, ztmp,
-                )  # fmt: skip
-                if has_hysteresis and (reached < seg_end or not aligned):
-                    # the walked interval is not the tabled block: solve v_h at its end with
-                    # the walk's charge, affine in the slope of v_h, and walk it again
-                    walked_s = (reached - tick) * tick_s
-                    slope = acc[nf + 1] / walked_s
-                    offset = qp + acc[nf] - dv * acc[nf + 1] - slope * vh
-                    pref = _preferred_vh(hyst, rows, mode, z, vh)  # z: the walk's end
-                    vh_next = solve_play_voltage_into(
-                        play_state, thresholds, slopes, slope, offset, pref, kinks, g_scratch
-                    )
-                    dv = (vh_next - vh) / walked_s
-                    z[:] = z_seg
+                    for a in range(nz):
+                        zb[a] += dv * phi[mode, seg_level, a, i_dvh]
                     z[i_dvh] = dv
-                    acc[:] = 0.0
-                    reached = _circuit_path(
-                        phi, charge, forms, active, guards, actions, scan_level, mode, tick, reached, tick_s, z, e,
-                        False, acc, zb, eb, False, hyst, rows, play_state, thresholds, slopes, kinks,
-                        g_scratch, ztmp,
-                    )  # fmt: skip
-                    vh_next = vh + dv * walked_s
+                    whole = not check or _first_crossed(guards, actions, mode, zb) < 0
+                if whole:
+                    _fill(acc, 0.0)
+                    _accumulate(
+                        forms, active, charge, mode, seg_level, z, e, False, acc, True, gram, gram_key, out_energy, i
+                    )
+                    _copy(zb, z)
+                    reached = seg_end
+                else:
+                    z[i_dvh] = dv if has_hysteresis else 0.0
+                    _fill(e, 0.0)
+                    e[i_dvh] = 1.0
+                    _fill(acc, 0.0)
+                    hyst[0] = 1.0 if has_hysteresis else 0.0
+                    hyst[1] = vh
+                    hyst[2] = qp
+                    hyst[3] = dv
+                    # Walk the segment in binary blocks until a guard is crossed (bisecting the
+                    # block that crosses one down to a tick). With hysteresis the first walk is a
+                    # trial, with ``e`` (z's sensitivity to dv_h) and the charge tracked: v_h is
+                    # then solved at its end with the walk's charge, affine in the slope of v_h,
+                    # and the same interval walked again with that slope, as the step's solution.
+                    walk_end = seg_end
+                    for walk in range(2):
+                        trial = has_hysteresis and walk == 0
+                        walk_check = check and walk == 0
+                        wt = tick
+                        while wt < walk_end:
+                            # the largest aligned binary block that fits, no longer than the mode's scan block
+                            jb = levels - scan_level[mode]
+                            while jb > 0 and (
+                                (wt & ((np.int64(1) << jb) - 1)) != 0 or wt + (np.int64(1) << jb) > walk_end
+                            ):
+                                jb -= 1
+                            lv = levels - jb
+                            at_event = False
+                            for fine in range(lv, levels + 2):
+                                step = min(fine, levels)
+                                block_s = tick_s * (np.int64(1) << (levels - step))
+                                _propagate(phi, mode, step, z, zb, ns, block_s)
+                                if trial:
+                                    _propagate(phi, mode, step, e, eb, ns, block_s)
+                                if walk_check and fine <= levels:
+                                    hyst[4] = (wt + (np.int64(1) << (levels - step)) - tick) * tick_s
+                                    hyst[5] = acc[nf] + _dot3(charge, mode, step, z)
+                                    hyst[6] = acc[nf + 1] + _dot3(charge, mode, step, e)
+                                    if _crossed(
+                                        guards, actions, mode, zb, eb, hyst, rows, play_state, thresholds, slopes,
+                                        kinks, g_scratch, ztmp,
+                                    ):  # fmt: skip
+                                        continue  # the crossing is in this block: try its first half
+                                _accumulate(
+                                    forms, active, charge, mode, step, z, e, trial, acc, not trial, gram, gram_key,
+                                    out_energy, i,
+                                )  # fmt: skip
+                                _copy(zb, z)
+                                if trial:
+                                    _copy(eb, e)
+                                wt += np.int64(1) << (levels - step)
+                                if fine == lv:
+                                    break  # the whole block, nothing crossed
+                                # bisecting: the first half held no crossing, the second half does
+                                at_event = fine == levels + 1  # took the finest step that crosses: the event
+                            if at_event:
+                                break
+                        reached = wt
+                        if not trial:
+                            break
+                        walked_s = (reached - tick) * tick_s
+                        slope = acc[nf + 1] / walked_s
+                        offset = qp + acc[nf] - dv * acc[nf + 1] - slope * vh
+                        pref = _preferred_vh(hyst, rows, mode, z, vh)  # z: the walk's end
+                        vh_next = _solve_play_voltage(
+                            play_state, thresholds, slopes, slope, offset, pref, kinks, g_scratch
+                        )
+                        dv = (vh_next - vh) / walked_s
+                        vh_next = vh + dv * walked_s
+                        _copy(z_seg, z)
+                        z[i_dvh] = dv
+                        _fill(acc, 0.0)
+                        walk_end = reached
                 if has_hysteresis:
                     total = 0.0
                     for j2 in range(play_state.size):
@@ -694,7 +780,7 @@ def run_circuit_steps(
                     vh = vh_next
                 else:
                     qp += acc[nf]
-                if reached < seg_end or (check and _first_crossed(guards, actions, mode, z) >= 0):
+                if not whole and (reached < seg_end or (check and _first_crossed(guards, actions, mode, z) >= 0)):
                     g = _first_crossed(guards, actions, mode, z)
                     if g >= 0:
                         action = actions[mode, g]
@@ -714,6 +800,7 @@ def run_circuit_steps(
                 tick = reached
             for s in range(ns):
                 state[s] = z[s]
+        _flush_energies(forms, active, gram, gram_key, out_energy, i)
         for s in range(ns):
             out_states[i, s] = state[s]
         out_hyst[i, 0] = vh
