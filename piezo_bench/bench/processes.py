@@ -30,8 +30,8 @@ def param_text(value: Any) -> str:
         return repr(value)
     if isinstance(value, (list, tuple)):
         return '[' + ','.join(param_text(v) for v in value) + ']'
-    if isinstance(value, str):
-        return value if value else "''"
+    if isinstance(value, str):  # a YAML string: 'true', '1e3' or a token of digits stay strings
+        return "'" + value.replace("'", "''") + "'"
     return str(value)
 
 
