@@ -22,6 +22,7 @@ __all__ = [
     'DEFAULT_RECORDED',
     'EXPORT_COLUMNS',
     'FRAME_TOPICS',
+    'LAW_RUN_KEY',
     'REPLAYABLE',
     'SOURCE_NODES',
     'TOPICS',
@@ -34,6 +35,7 @@ __all__ = [
     'markdown_table',
     'parse_law',
     'qos_spec',
+    'split_law',
 ]
 
 #: How a topic is delivered. ``frame``: every frame of the run, reliable, kept for a late
@@ -248,7 +250,7 @@ _TOPIC_LIST = (
         'std_msgs/msg/String',
         'latched',
         "the harvesting circuit's port law, JSON: circuit name and parameters (SI); the resistor's is "
-        'i_p = v_p / resistance_ohm',
+        "i_p = v_p / resistance_ohm; a harvester the bench started adds its run's token as `run`",
         ('harvester',),
         ('transducer', 'efficiency_monitor', 'recorder'),
     ),
@@ -351,6 +353,21 @@ def inputs_of(node: str, circuit: bool = False) -> tuple[str, ...]:
     return tuple(
         name for name in FRAME_TOPICS if node in TOPICS[name].readers and (circuit or not TOPICS[name].circuit_only)
     )
+
+
+#: The key of a ``/load/law`` that names the bench run of the harvester that announced it:
+#: the runner gives each run a token (the nodes' ``run`` parameter), so that a node left over
+#: from another run, or another bench on the same ROS domain, is refused by name instead of
+#: closing this run's port with its law. A law without it (a node the bench did not start)
+#: is taken from anyone.
+LAW_RUN_KEY = 'run'
+
+
+def split_law(law: dict[str, object]) -> tuple[dict[str, object], str | None]:
+    """A parsed law as (the circuit's law, the token of the run that announced it or None)."""
+    circuit = dict(law)
+    run = circuit.pop(LAW_RUN_KEY, None)
+    return circuit, None if run is None else str(run)
 
 
 def parse_law(text: str) -> dict[str, object]:

@@ -15,6 +15,7 @@ from typing import Any
 import pytest
 from conftest import read_latched
 
+from piezo_bench.bench.processes import node_command
 from piezo_bench.bench.runner import BenchError, BenchRunner
 from piezo_bench.bench.scenario import RunConfig
 from piezo_bench.core import RoadParams, SineExcitation, simulate_road, simulate_road_split, simulate_utm
@@ -227,3 +228,54 @@ def test_profile_dir_makes_every_node_write_its_profile(ros_env: dict[str, str],
     assert sorted(p.stem for p in (tmp_path / 'prof').glob('*.prof')) == sorted(outcome.exit_codes)
     stats = pstats.Stats(str(tmp_path / 'prof' / 'transducer.prof'))
     assert any(name == '_advance' for (_, _, name) in stats.stats)  # type: ignore[attr-defined]
+
+
+def test_every_node_of_a_run_gets_its_token_and_the_harvester_latches_it(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    from std_msgs.msg import String
+
+    runner = BenchRunner('road', {}, log_dir=tmp_path / 'a')
+    assert runner.run_token != BenchRunner('road', {}, log_dir=tmp_path / 'b').run_token  # one token a run
+    assert {runner._parameters(name)['run'] for name in runner._node_list()} == {runner.run_token}
+    # started as the runner starts it: a token of digits alone is still a string
+    command = node_command('harvester', None, {'run': '12345678'})
+    law = json.loads(read_latched(ros_env, command, '/load/law', String)[0].data)
+    assert law['run'] == '12345678'
+
+
+@pytest.mark.parametrize('node', ['transducer', 'efficiency_monitor'])
+def test_a_law_from_another_run_stops_the_node_naming_it(node: str, ros_env: dict[str, str]) -> None:
+    """A harvester of another run on the domain (a second bench, a leftover) is refused by name."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    command = [sys.executable, '-m', f'piezo_bench.nodes.{node}', '--ros-args', '-p', 'run:=0ur0wn00']
+    proc = subprocess.Popen(command, env=ros_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
+    try:
+        other = rclpy.create_node('other_runs_harvester', context=context)
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        law = {'circuit': 'resistive', 'resistance_ohm': 51430.0, 'run': '0ther0un'}
+        other.create_publisher(String, '/load/law', qos).publish(String(data=json.dumps(law)))
+        try:
+            _, stderr = proc.communicate(timeout=30)  # the node waits for a law: it gets this one
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            pytest.fail(f'{node} took the law of another run: {proc.communicate()[1][-800:]}')
+        other.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    assert proc.returncode == 1, stderr
+    domain = ros_env['ROS_DOMAIN_ID']
+    assert (
+        f'{node}: error: /load/law came from another bench run (run 0ther0un; this is run 0ur0wn00): another '
+        f'bench, or a node left from one, is on ROS_DOMAIN_ID={domain}; stop it or run on another domain'
+    ) in stderr.splitlines()
+    assert 'Traceback' not in stderr

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import random
+import secrets
 import shlex
 import signal
 import tempfile
@@ -110,6 +111,9 @@ class BenchRunner:
         self.bag_storage = bag_storage
         self.config_json = config_json
         self.domain_id = domain_id if domain_id is not None else random.randint(1, 100)
+        # every node of this run gets it; its harvester's latched law carries it, so that a
+        # node of another run on this domain (a second bench, a leftover) is refused by name
+        self.run_token = secrets.token_hex(4)
         self.log_dir = log_dir or Path(tempfile.mkdtemp(prefix='piezo_bench_'))
         self.timeout_s = timeout_s
         self.startup_timeout_s = startup_timeout_s
@@ -150,7 +154,12 @@ class BenchRunner:
     def _parameters(self, name: str) -> dict[str, Any]:
         """The ``-p`` parameters of a node on top of the scenario's parameters file."""
         # fast_exit: a node skips the interpreter's finalization once everything is closed
-        params: dict[str, Any] = {'use_sim_time': True, 'window': self.window, 'fast_exit': True}
+        params: dict[str, Any] = {
+            'use_sim_time': True,
+            'window': self.window,
+            'fast_exit': True,
+            'run': self.run_token,
+        }
         if self.profile_dir is not None:
             params['profile_dir'] = str(self.profile_dir.resolve())
         if name == self.source:

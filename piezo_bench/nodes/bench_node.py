@@ -7,6 +7,7 @@ still gets every frame the source was allowed to send.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -49,6 +50,9 @@ class BenchNode(Node):
             self._declare('fast_exit', False, 'skip the interpreter finalization after a clean shutdown (the runner)')
         )
         self.profile_dir = str(self._declare('profile_dir', '', "write a cProfile of the node's run to DIR/NAME.prof"))
+        self.run_token = str(
+            self._declare('run', '', "the bench run's token (the runner's): a latched law of another run is refused")
+        )
         self._polled = PolledSubscriptions(self)  # inputs no executor sees: see subscribe_serialized
         self.exit_code = 0
         self.last_sequence = -1
@@ -171,6 +175,16 @@ class BenchNode(Node):
         self._last_beat = time.monotonic()
         ready = self._ready_seen
         self._heartbeat_pub.publish(KeyValue(key=self.get_name(), value=f'{int(ready)} {self.last_sequence}'))
+
+    def refuse_other_run(self, topic: str, run: str | None) -> None:
+        """Stop the node if ``topic`` came from a node of another bench run (``run``, its token)."""
+        if run is None or not self.run_token or run == self.run_token:
+            return
+        domain = os.environ.get('ROS_DOMAIN_ID', '0')
+        self.fail(
+            f'{topic} came from another bench run (run {run}; this is run {self.run_token}): another bench, '
+            f'or a node left from one, is on ROS_DOMAIN_ID={domain}; stop it or run on another domain'
+        )
 
     def fail(self, message: str, code: int = 1) -> None:
         """Stop the node with ``message`` on stderr and a non-zero exit status."""

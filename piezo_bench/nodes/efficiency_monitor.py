@@ -15,7 +15,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import String, UInt64
 
-from ..contract import TOPICS, parse_law
+from ..contract import TOPICS, parse_law, split_law
 from ..core.efficiency import IdealSignals, MeasuredSignals, circuit_report, efficiency_report
 from ..core.params import CircuitParams
 from ..frames import Frame, FrameJoiner
@@ -61,12 +61,15 @@ class EfficiencyMonitorNode(BenchNode):
         self._t_last = 0.0
 
     def _on_law(self, msg: String) -> None:
-        if self.joiner is not None:
-            return
         try:
-            self.circuit = CircuitParams(**parse_law(msg.data))  # type: ignore[arg-type]
+            law, run = split_law(parse_law(msg.data))
+            self.refuse_other_run('/load/law', run)
+            circuit = CircuitParams(**law)  # type: ignore[arg-type]
         except (ValueError, TypeError) as exc:
             self.fail(f'load law rejected: {exc}')
+        if self.joiner is not None:
+            return
+        self.circuit = circuit
         topics = ['/stack/energy', '/load/current'] + (['/daq/measured'] if self.use_measured else [])
         topics += [] if self.circuit.is_resistive else ['/harvester/storage']
         joiner = FrameJoiner(tuple(topics), self._on_frames)

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from std_msgs.msg import String
 
+from ..contract import LAW_RUN_KEY
 from ..core import LoadParams, ResistiveLoad
 from ..core.harvester import law_of, port_current
 from ..core.params import CircuitParams
@@ -46,7 +47,8 @@ class HarvesterNode(BenchNode):
         h = 1.0 / self.sample_rate_hz
         self.load = ResistiveLoad(self.params, h)
         law = self.create_publisher(String, '/load/law', topic_qos('/load/law'))
-        law.publish(String(data=json.dumps(law_of(self.circuit))))
+        announced = law_of(self.circuit) | ({LAW_RUN_KEY: self.run_token} if self.run_token else {})
+        law.publish(String(data=json.dumps(announced)))
         self._law_pub = law
         self.current_pub = self.frame_publisher('/load/current')
         self._next = 0

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-from ..contract import parse_law
+from ..contract import parse_law, split_law
 from ..core import (
     HysteresisParams,
     ParameterError,
@@ -87,7 +87,8 @@ class TransducerNode(BenchNode):
 
     def _on_law(self, msg: String) -> None:
         try:
-            law = parse_law(msg.data)
+            law, run = split_law(parse_law(msg.data))
+            self.refuse_other_run('/load/law', run)
             circuit = CircuitParams(**law)  # type: ignore[arg-type]
         except (ValueError, TypeError) as exc:  # ParameterError is a ValueError
             self.fail(f'load law rejected: {exc}')
