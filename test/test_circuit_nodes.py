@@ -32,6 +32,10 @@ def _cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedP
             ['--circuit', 'bridge', '--battery-v', '2.5'],
         ),
         (CircuitParams(circuit='sshi_parallel'), ['--circuit', 'sshi_parallel']),
+        (  # the README's: the bridge conducts microvolts above a 20 V clamp
+            CircuitParams(circuit='sshi_parallel', dc_load='battery', battery_v=20.0),
+            ['--circuit', 'sshi_parallel', '--battery-v', '20'],
+        ),
         (
             CircuitParams(circuit='sshi_series', dc_load='sensor', gamma=0.6),
             ['--circuit', 'sshi_series', '--sensor-node', '--gamma', '0.6'],
@@ -140,7 +144,19 @@ def test_a_ring_too_lossless_for_its_diodes_is_named() -> None:
     assert len(result.stderr.strip().splitlines()) == 1
 
 
-def test_an_unknown_circuit_is_refused_by_the_command(tmp_path: Path) -> None:
-    result = _cli('run', 'road', '--circuit', 'flux')
+@pytest.mark.parametrize(
+    ('args', 'words'),
+    [
+        (['--circuit', 'flux'], "argument --circuit: invalid choice: 'flux'"),
+        (
+            ['--circuit', 'bridge', '--battery-v', '20', '--dc-load-kohm', '47'],
+            'argument --dc-load-kohm: not allowed with argument --battery-v',
+        ),
+    ],
+)
+def test_an_unknown_circuit_or_two_dc_loads_are_refused_by_the_command(args: list[str], words: str) -> None:
+    result = _cli('run', 'road', *args)
     assert result.returncode == 2
-    assert "invalid choice: 'flux'" in result.stderr
+    assert result.stderr.startswith(f'piezo-bench: error: {words}'), result.stderr
+    assert result.stderr.rstrip().endswith('(see piezo-bench run road --help)')
+    assert len(result.stderr.strip().splitlines()) == 1

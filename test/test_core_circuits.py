@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -19,6 +21,7 @@ from piezo_bench.core import (
     simulate_utm,
 )
 from piezo_bench.core.circuits import CircuitSimulator, build_circuit_model, inversion_resistance_ohm
+from piezo_bench.core.harvester import port_current, port_current_scale
 from piezo_bench.core.params import CIRCUITS, CircuitParams, ParameterError
 
 LINEAR = TransducerParams(hysteresis=HysteresisParams.disabled())
@@ -258,3 +261,32 @@ def test_a_ring_too_short_for_the_step_and_a_doubled_load_are_named() -> None:
 
     with pytest.raises(ParameterError, match='give one'):
         simulate_utm(SineExcitation(1000.0, 2.0), 1.0, load=LoadParams(97.78e3), circuit=CircuitParams())
+
+
+def test_the_port_law_check_scales_with_what_the_current_is_computed_from() -> None:
+    """On a 20 V battery the bridge conducts microvolts above its clamp: the law's current
+    ``(v_p - V_s - 2 V_D) / (2 R_on)`` is a small difference of large voltages, so the nodes
+    hold it to 1e-9 (their CURRENT_TOLERANCE) of those voltages' current, not of itself."""
+    params = CircuitParams(circuit='sshi_parallel', dc_load='battery', battery_v=20.0)
+    model = build_circuit_model(build_force_driven_model(TransducerParams(), 0.0), params)
+    t = np.arange(2001) * H
+    frame = CircuitSimulator(model, H).advance((500.0 * (1.0 - np.cos(2.0 * np.pi * 2.0 * t)))[:, None])
+    v, modes, storage, inductor = frame.output('voltage'), frame.modes, frame.storage_voltage, frame.inductor_current
+    model_current = frame.output('current')
+    assert np.count_nonzero((modes == 1) | (modes == 2)) > 100
+
+    def worst(law: CircuitParams, relative_to_terms: bool) -> float:
+        ratios = []
+        for a in range(0, t.size, 100):  # the node bench's frames
+            s = slice(a, a + 100)
+            miss = float(np.max(np.abs(port_current(law, modes[s], v[s], storage[s], inductor[s]) - model_current[s])))
+            if relative_to_terms:
+                scale = port_current_scale(params, modes[s], v[s], storage[s], inductor[s])
+            else:
+                scale = float(np.max(np.abs(model_current[s])))
+            ratios.append(miss / max(scale, 1e-15))
+        return max(ratios)
+
+    assert worst(params, relative_to_terms=True) < 1e-12
+    assert worst(params, relative_to_terms=False) > 1e-9  # against the current alone, rounding failed the run
+    assert worst(dataclasses.replace(params, diode_resistance_ohm=1.01), relative_to_terms=True) > 1e-9

@@ -11,6 +11,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 from ..bag import BagError
 from ..contract import REPLAYABLE
@@ -74,8 +75,15 @@ def _add_circuit_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument('--min-swing-n', type=float, default=0.0, help="switching peak detector's hysteresis [N]")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, with its errors as one line, as every other error of the command."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f'piezo-bench: error: {message} (see {self.prog} --help)\n')
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog='piezo-bench',
         description='Virtual test bench for piezoelectric energy harvesting in suspensions.',
     )

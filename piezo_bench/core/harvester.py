@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from .params import CircuitParams, LoadParams
 
-__all__ = ['EnergyIntegrator', 'HarvestFrame', 'ResistiveLoad', 'law_of', 'port_current']
+__all__ = ['EnergyIntegrator', 'HarvestFrame', 'ResistiveLoad', 'law_of', 'port_current', 'port_current_scale']
 
 FloatArray = NDArray[np.float64]
 
@@ -91,6 +91,22 @@ def port_current(
     current = np.where(m == 1, (v - clamp) / r, current)
     current = np.where(m == 2, (v + clamp) / r, current)
     return np.asarray(np.where(m >= 3, inductor, current), dtype=np.float64)
+
+
+def port_current_scale(
+    params: CircuitParams, mode: FloatArray, voltage: FloatArray, storage_voltage: FloatArray, inductor: FloatArray
+) -> float:
+    """The size of what `port_current` is computed from, over a frame: the scale of its rounding.
+
+    A conducting bridge's current is the small difference of two large voltages over ``2 R_on``
+    (on a 20 V battery, ``v_p`` sits microvolts above the clamp): its rounding is relative to
+    ``(|v_p| + V_s + 2 V_D) / (2 R_on)``, not to the current. In a ring it is ``|i_L|``.
+    """
+    m = np.asarray(mode).astype(np.int64)
+    clamp = np.abs(np.asarray(storage_voltage, dtype=np.float64)) + 2.0 * params.diode_drop_v
+    terms = (np.abs(np.asarray(voltage, dtype=np.float64)) + clamp) / (2.0 * params.diode_resistance_ohm)
+    sizes = np.where((m == 1) | (m == 2), terms, np.where(m >= 3, np.abs(np.asarray(inductor)), 0.0))
+    return float(np.max(sizes, initial=0.0))
 
 
 def law_of(params: CircuitParams) -> dict[str, float | str]:

@@ -21,7 +21,7 @@ from std_msgs.msg import String
 
 from ..contract import LAW_RUN_KEY
 from ..core import LoadParams, ResistiveLoad
-from ..core.harvester import law_of, port_current
+from ..core.harvester import law_of, port_current, port_current_scale
 from ..core.params import CircuitParams
 from ..frames import Frame, FrameJoiner
 from .bench_node import BenchNode
@@ -31,7 +31,8 @@ from .qos import topic_qos
 
 __all__ = ['CURRENT_TOLERANCE', 'HarvesterNode', 'main']
 
-#: Relative disagreement between the transducer's current and the circuit's own law that stops the run.
+#: Disagreement between the transducer's current and the circuit's own law that stops the run,
+#: relative to what the law's current is computed from (`port_current_scale`).
 CURRENT_TOLERANCE = 1e-9
 
 
@@ -90,11 +91,12 @@ class HarvesterNode(BenchNode):
         voltage = voltage_frame.channel('voltage_V')
         storage_v = state.channel('storage_voltage_V')
         inductor = state.channel('inductor_current_A')
-        current = port_current(self.circuit, state.channel('mode'), voltage, storage_v, inductor)
+        mode = state.channel('mode')
+        current = port_current(self.circuit, mode, voltage, storage_v, inductor)
         theirs = state.channel('current_A')
         if theirs.shape != voltage.shape:
             self.fail(f'circuit frame {sequence} has {theirs.size} samples, its voltage frame {voltage.size}')
-        scale = max(float(np.max(np.abs(current))), 1e-15)
+        scale = max(port_current_scale(self.circuit, mode, voltage, storage_v, inductor), 1e-15)
         if float(np.max(np.abs(theirs - current))) > CURRENT_TOLERANCE * scale:
             worst = int(np.argmax(np.abs(theirs - current)))
             self.fail(

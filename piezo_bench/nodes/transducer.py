@@ -13,6 +13,7 @@ that the law leaves out.
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
@@ -29,6 +30,7 @@ from ..core import (
     warm_up_kernels,
 )
 from ..core.circuits import CircuitFrame, CircuitSimulator, build_circuit_model
+from ..core.harvester import port_current_scale
 from ..core.params import CircuitParams, LoadParams
 from ..core.quarter_car import residual_force
 from ..frames import Frame, encode_into
@@ -58,7 +60,9 @@ class TransducerNode(BenchNode):
         self.law: dict[str, object] | None = None
         self.circuit_pub: Any = None
         self._force: dict[int, Frame] = {}
-        self._law_current: dict[int, np.ndarray] = {}  # G v_p of each voltage frame sent
+        # the current the load's law gives for each voltage frame sent, and the scale of its
+        # rounding (`port_current_scale`: a conducting bridge's current is a small difference)
+        self._law_current: dict[int, tuple[np.ndarray, float]] = {}
         self._next = 0
         self.motion_pub = self.frame_publisher('/stack/motion')
         self.voltage_pub = self.frame_publisher('/stack/voltage')
@@ -94,7 +98,11 @@ class TransducerNode(BenchNode):
             self.fail(f'load law rejected: {exc}')
         if self.law is not None:
             if law != self.law:
-                self.fail(f'the load changed its law mid-run ({self.law} -> {law})')
+                domain = os.environ.get('ROS_DOMAIN_ID', '0')
+                self.fail(
+                    f'the load changed its law mid-run ({self.law} -> {law}): a second harvester on '
+                    f'ROS_DOMAIN_ID={domain}?'
+                )
             return
         self.law = law
         h = 1.0 / self.sample_rate_hz
@@ -179,19 +187,25 @@ class TransducerNode(BenchNode):
                 # model's own current, which is G v_p too but is summed from the states in
                 # another order: once the current has decayed far below the states (a step
                 # after a few RC times) their rounding alone exceeded the tolerance
-                if current is None:  # the resistor
+                if isinstance(out, CircuitFrame):
+                    scale = port_current_scale(
+                        out.circuit.params, out.modes, voltage, out.storage_voltage, out.inductor_current
+                    )
+                else:  # the resistor
                     assert self.law is not None  # the model was built with it
                     current = LoadParams(float(self.law['resistance_ohm'])).conductance_s * voltage  # type: ignore[arg-type]
-                self._law_current[k] = current
+                    scale = float(np.max(np.abs(current), initial=0.0))
+                assert current is not None
+                self._law_current[k] = (current, scale)
             self.last_sequence = k
             self._next += 1
 
     def _on_current(self, frame: Frame) -> None:
-        expected = self._law_current.pop(frame.sequence, None)
-        if expected is None:
+        law = self._law_current.pop(frame.sequence, None)
+        if law is None:
             return
+        expected, scale = law[0], max(law[1], 1e-15)
         theirs = frame.channel('current_A')
-        scale = max(float(np.max(np.abs(expected))), 1e-15)
         if expected.shape != theirs.shape or float(np.max(np.abs(expected - theirs))) > CURRENT_TOLERANCE * scale:
             self.fail(f'load current of frame {frame.sequence} disagrees with its announced port law')
 
