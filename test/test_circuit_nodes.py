@@ -124,7 +124,10 @@ def test_a_bad_circuit_parameter_stops_the_harvester_with_one_line(
     [
         (['--circuit', 'sshi_parallel', '--gamma', '1.0'], 'gamma (inversion factor) must be in [0, 1), got 1.0'),
         (['--circuit', 'bridge', '--diode-drop-v', '-1'], 'diode_drop_v must be >= 0, got -1.0'),
-        (['--circuit', 'bridge', '--storage-uf', '0'], 'storage_f must be > 0, got 0.0'),
+        (['--circuit', 'bridge', '--storage-uf', '0'], 'storage_uf must be > 0, got 0.0'),
+        (['--circuit', 'bridge', '--storage-uf', '-5'], 'storage_uf must be > 0, got -5.0'),
+        (['--circuit', 'sece', '--inversion-inductance-mh', '0'], 'inversion_inductance_mh must be > 0, got 0.0'),
+        (['--circuit', 'sece', '--dc-load-kohm', '-1'], 'dc_load_kohm must be > 0, got -1.0'),
         (['--battery-v', '3'], '--battery-v is a DC load behind an interface circuit'),
     ],
 )

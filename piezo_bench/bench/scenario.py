@@ -100,6 +100,11 @@ class RunConfig:
         if self.scenario == 'utm' and self.waveform == 'profile' and not self.profile:
             msg = 'waveform profile needs --profile FILE.csv'
             raise ParameterError(msg)
+        for name in ('storage_uf', 'inversion_inductance_mh', 'dc_load_kohm'):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0.0):
+                msg = f'{name} must be > 0, got {value!r}'
+                raise ParameterError(msg)
         self.circuit_params()  # a bad circuit option is an error before anything runs
         # the length, given or what --cycles make of the period (a profile is as long as its file)
         length = self.duration_s
