@@ -72,24 +72,8 @@ def solve_play_voltage(
     return solve_play_voltage_into(p, r, w, slope, offset, v_prev, np.empty(2 * p.size), np.empty(2 * p.size))
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')  # the stepping kernels inline it
 def solve_play_voltage_into(
-    p: np.ndarray,
-    r: np.ndarray,
-    w: np.ndarray,
-    slope: float,
-    offset: float,
-    v_prev: float,
-    kinks: np.ndarray,
-    g: np.ndarray,
-) -> float:
-    """Solve ``sum_j w_j P_{r_j}[v] = offset + slope * v`` for ``v`` (``slope <= 0``); see
-    `_solve_play_voltage`, which the stepping kernels inline."""
-    return _solve_play_voltage(p, r, w, slope, offset, v_prev, kinks, g)
-
-
-@njit(cache=True, inline='always')
-def _solve_play_voltage(
     p: np.ndarray,
     r: np.ndarray,
     w: np.ndarray,
@@ -236,7 +220,7 @@ def run_steps(
                 # charge balance at the end of the sub-step:
                 # Q_PI(v_h1) = q_p + q_base + charge_row[dvh] * (v_h1 - v_h) / dt
                 slope = charge_row[i_dvh] / sub_s
-                vh_next = _solve_play_voltage(
+                vh_next = solve_play_voltage_into(
                     play_state, thresholds, slopes, slope, qp + q_base - slope * vh, vh, kinks, g_scratch
                 )
                 z[i_dvh] = (vh_next - vh) / sub_s
@@ -530,7 +514,7 @@ def _crossed(
     vh, qp, dv_walk, walked_s, q, qe = hyst[1], hyst[2], hyst[3], hyst[4], hyst[5], hyst[6]
     slope = qe / walked_s
     pref = _preferred_vh(hyst, rows, m, zb, vh)
-    v1 = _solve_play_voltage(
+    v1 = solve_play_voltage_into(
         play_state, thresholds, slopes, slope, qp + q - dv_walk * qe - slope * vh, pref, kinks, g_scratch
     )
     shift = (v1 - vh) / walked_s - dv_walk
@@ -681,7 +665,7 @@ def run_circuit_steps(
                     # the block's end is affine in the slope of v_h: zb(dv) = zb(0) + dv phi[:, dv_h]
                     _propagate(phi, mode, seg_level, z, zb, ns, seg_s)
                     pref = _preferred_vh(hyst, rows, mode, zb, vh)  # (mode 0: v_t does not depend on v_h)
-                    vh_next = _solve_play_voltage(
+                    vh_next = solve_play_voltage_into(
                         play_state, thresholds, slopes, slope, qp + q_base - slope * vh, pref, kinks, g_scratch
                     )
                     dv = (vh_next - vh) / seg_s
@@ -760,7 +744,7 @@ def run_circuit_steps(
                         slope = acc[nf + 1] / walked_s
                         offset = qp + acc[nf] - dv * acc[nf + 1] - slope * vh
                         pref = _preferred_vh(hyst, rows, mode, z, vh)  # z: the walk's end
-                        vh_next = _solve_play_voltage(
+                        vh_next = solve_play_voltage_into(
                             play_state, thresholds, slopes, slope, offset, pref, kinks, g_scratch
                         )
                         dv = (vh_next - vh) / walked_s
