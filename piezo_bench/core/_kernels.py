@@ -653,7 +653,6 @@ def run_circuit_steps(
                 check = n_events < MAX_EVENTS_PER_SUBSTEP
                 aligned = (tick & ((np.int64(1) << j) - 1)) == 0 and seg_end - tick == np.int64(1) << j
                 z[i_vh] = vh
-                _copy(z, z_seg)
                 whole = False  # the tabled block taken whole, nothing crossed in it
                 seg_level = 0
                 if has_hysteresis and aligned:  # one block: its charge row is in the table
@@ -681,6 +680,7 @@ def run_circuit_steps(
                     _copy(zb, z)
                     reached = seg_end
                 else:
+                    _copy(z, z_seg)  # the segment's start, for the walk again (z[i_dvh] is set there)
                     z[i_dvh] = dv if has_hysteresis else 0.0
                     _fill(e, 0.0)
                     e[i_dvh] = 1.0
