@@ -129,6 +129,19 @@ def test_a_bad_circuit_parameter_stops_the_harvester_with_one_line(
         (['--circuit', 'sece', '--inversion-inductance-mh', '0'], 'inversion_inductance_mh must be > 0, got 0.0'),
         (['--circuit', 'sece', '--dc-load-kohm', '-1'], 'dc_load_kohm must be > 0, got -1.0'),
         (['--battery-v', '3'], '--battery-v is a DC load behind an interface circuit'),
+        # an option for a part the circuit does not have would be ignored: refused instead
+        (['--gamma', '0.9'], '--gamma does not apply to the resistor load; it is for --circuit sshi_parallel or'),
+        (['--circuit', 'bridge', '--gamma', '0.9'], '--gamma does not apply to --circuit bridge'),
+        (['--circuit', 'sece', '--diode-drop-v', '0.3'], '--diode-drop-v does not apply to --circuit sece'),
+        (['--circuit', 'bridge', '--min-swing-n', '5'], '--min-swing-n does not apply to --circuit bridge'),
+        (
+            ['--circuit', 'bridge', '--battery-v', '5', '--storage-uf', '10'],
+            '--storage-uf does not apply with --battery-v',
+        ),
+        (
+            ['--circuit', 'sece', '--load-kohm', '20'],
+            "--load-kohm is the resistor's; the DC load behind --circuit sece",
+        ),
     ],
 )
 def test_bad_circuit_options_are_one_line_errors(args: list[str], words: str) -> None:

@@ -16,7 +16,7 @@ from typing import NoReturn
 from ..bag import BagError
 from ..contract import REPLAYABLE
 from ..core import ParameterError
-from ..core.params import CIRCUITS
+from ..core.params import CIRCUITS, CircuitParams
 from ..csvio import InputFileError, write_columns
 from ..jsonio import json_safe
 from ..share import PackageDataError
@@ -37,7 +37,7 @@ ENGINES = ('nodes', 'inprocess', 'composed')
 def _add_common_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--duration-s', type=float, default=None, help='simulated time [s]')
     parser.add_argument('--seed', type=int, default=1, help='random seed (road noise, DAQ noise)')
-    parser.add_argument('--load-kohm', type=float, default=51.43, help='load resistance [kOhm]')
+    parser.add_argument('--load-kohm', type=float, default=None, help='load resistance [kOhm] (51.43)')
     parser.add_argument('--frame-size', type=int, default=100, help='samples per frame')
     parser.add_argument('--report-json', type=Path, default=None, help='write the report as JSON here')
     parser.add_argument('--engine', choices=ENGINES, default=ENGINES[0], help='how to run the models')
@@ -63,16 +63,20 @@ def _add_common_run_options(parser: argparse.ArgumentParser) -> None:
 def _add_circuit_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group('harvesting circuit (MODEL.md section 8; default: the resistor --load-kohm)')
     group.add_argument('--circuit', choices=CIRCUITS, default=None, help='the interface circuit on the leads')
-    group.add_argument('--storage-uf', type=float, default=100.0, help='storage capacitor C_s [uF]')
+    # default None: an option given for a circuit that has no such part is an error (see
+    # `_refuse_unused_circuit_options`); RunConfig holds the defaults
+    group.add_argument('--storage-uf', type=float, default=None, help='storage capacitor C_s [uF] (100)')
     loads = group.add_mutually_exclusive_group()
     loads.add_argument('--battery-v', type=float, default=None, help='DC load: a battery held at V [V]')
     loads.add_argument('--dc-load-kohm', type=float, default=None, help='DC load: a resistor on C_s [kOhm] (100)')
     loads.add_argument('--sensor-node', action='store_true', help='DC load: the wheel sensor node (3 V, 100 uJ)')
-    group.add_argument('--gamma', type=float, default=0.75, help='SSHI inversion factor, in [0, 1)')
-    group.add_argument('--inversion-inductance-mh', type=float, default=47.0, help='SSHI / SECE inductor [mH]')
-    group.add_argument('--diode-drop-v', type=float, default=0.2, help='forward drop of each diode [V]')
-    group.add_argument('--conversion-efficiency', type=float, default=0.8, help="SECE converter's efficiency")
-    group.add_argument('--min-swing-n', type=float, default=0.0, help="switching peak detector's hysteresis [N]")
+    group.add_argument('--gamma', type=float, default=None, help='SSHI inversion factor, in [0, 1) (0.75)')
+    group.add_argument('--inversion-inductance-mh', type=float, default=None, help='SSHI / SECE inductor [mH] (47)')
+    group.add_argument('--diode-drop-v', type=float, default=None, help='forward drop of each diode [V] (0.2)')
+    group.add_argument('--conversion-efficiency', type=float, default=None, help="SECE converter's efficiency (0.8)")
+    group.add_argument(
+        '--min-swing-n', type=float, default=None, help="SSHI / SECE switching peak detector's hysteresis [N] (0)"
+    )
 
 
 class _Parser(argparse.ArgumentParser):
@@ -379,37 +383,73 @@ def _command_export(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The run options whose default is RunConfig's, by their CircuitParams field: given for a
+#: circuit that does not have that part, they are refused (the option and the field).
+_CIRCUIT_PART_OPTIONS = {
+    'load_kohm': 'resistance_ohm',
+    'storage_uf': 'storage_f',
+    'gamma': 'gamma',
+    'inversion_inductance_mh': 'inversion_inductance_h',
+    'diode_drop_v': 'diode_drop_v',
+    'conversion_efficiency': 'conversion_efficiency',
+    'min_swing_n': 'min_swing_n',
+}
+
+
 def _config_from_args(args: argparse.Namespace) -> RunConfig:
     common = {
         'scenario': args.scenario,
         'duration_s': args.duration_s,
         'seed': args.seed,
-        'load_kohm': args.load_kohm,
         'frame_size': args.frame_size,
         'substeps': args.substeps,
         'real_time': args.real_time,
         'stack': read_stack_params(args.stack_params) if args.stack_params is not None else None,
         'circuit': args.circuit,
-        'storage_uf': args.storage_uf,
         'battery_v': args.battery_v,
         'dc_load_kohm': args.dc_load_kohm,
         'sensor_node': args.sensor_node,
-        'gamma': args.gamma,
-        'inversion_inductance_mh': args.inversion_inductance_mh,
-        'diode_drop_v': args.diode_drop_v,
-        'conversion_efficiency': args.conversion_efficiency,
-        'min_swing_n': args.min_swing_n,
     }
+    given = {name: getattr(args, name) for name in _CIRCUIT_PART_OPTIONS if getattr(args, name) is not None}
     if args.scenario == 'road':
-        return RunConfig(**common, road_class=args.road_class, speed_kmh=args.speed_kmh, road_profile=args.road_profile)
-    return RunConfig(
-        **common,
-        waveform=args.waveform,
-        force_kn=args.force_kn,
-        frequency_hz=args.frequency_hz,
-        cycles=args.cycles,
-        profile=args.profile,
-    )
+        config = RunConfig(
+            **common, **given, road_class=args.road_class, speed_kmh=args.speed_kmh, road_profile=args.road_profile
+        )
+    else:
+        config = RunConfig(
+            **common,
+            **given,
+            waveform=args.waveform,
+            force_kn=args.force_kn,
+            frequency_hz=args.frequency_hz,
+            cycles=args.cycles,
+            profile=args.profile,
+        )
+    _refuse_unused_circuit_options(config, given)
+    return config
+
+
+def _refuse_unused_circuit_options(config: RunConfig, given: dict[str, object]) -> None:
+    """A circuit option given for a circuit without that part would be ignored: refuse it, by name."""
+    params = config.circuit_params()
+    used = params.used_fields()
+    for name, field in _CIRCUIT_PART_OPTIONS.items():
+        if name not in given or field in used:
+            continue
+        flag = '--' + name.replace('_', '-')
+        circuit = f'--circuit {params.circuit}' if config.circuit is not None else 'the resistor load'
+        if name == 'storage_uf' and params.holds_voltage:
+            msg = f'{flag} does not apply with --battery-v: the battery holds the storage voltage'
+        elif name == 'load_kohm':
+            msg = f"{flag} is the resistor's; the DC load behind {circuit} is --dc-load-kohm"
+        else:
+            users = [c for c in CIRCUITS if field in CircuitParams(circuit=c).used_fields()]
+            msg = f'{flag} does not apply to {circuit}; it is for --circuit {_either(users)}'
+        raise ParameterError(msg)
+
+
+def _either(names: list[str]) -> str:
+    return names[0] if len(names) == 1 else ', '.join(names[:-1]) + ' or ' + names[-1]
 
 
 def _progress_bar(fraction: float) -> None:
