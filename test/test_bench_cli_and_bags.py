@@ -18,6 +18,7 @@ import yaml
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
+from piezo_bench.bag import read_frame_topics
 from piezo_bench.bench.runner import BenchError, BenchRunner
 from piezo_bench.bench.scenario import RunConfig
 
@@ -384,6 +385,21 @@ def test_replaying_a_bag_reproduces_its_run_exactly(
     a, b = json.loads(first.read_text()), json.loads(second.read_text())
     for key in ('ideal', 'measured', 'energy_balance', 'samples'):
         assert a[key] == b[key], key
+
+
+def test_a_recorded_replay_says_where_its_bag_went(ros_env: dict[str, str], tmp_path: Path) -> None:
+    bag, again, report = tmp_path / 'original', tmp_path / 'again', tmp_path / 'replay.json'
+    run = _cli('run', 'utm', '--duration-s', '1', '--engine', 'inprocess', '--bag', str(bag))
+    assert run.returncode == 0, run.stderr
+    domain = ['--domain-id', os.environ['ROS_DOMAIN_ID']]
+    replay = _cli('replay', str(bag), '--record', str(again), '--report-json', str(report), *domain, env=ros_env)
+    assert replay.returncode == 0, replay.stderr
+    assert f'bag written to {again}' in replay.stdout
+    assert 'the whole command' in replay.stdout
+    stored = json.loads(report.read_text())
+    assert (stored['bag'], stored['replayed_from'], stored['engine']) == (str(again), str(bag), 'nodes (replay)')
+    assert stored['command_wall_time_s'] >= stored['startup_s'] > 0.0
+    assert read_frame_topics(again, {'/stack/force'})['/stack/force']  # the recording is a readable bag
 
 
 def test_replay_refuses_a_bag_without_a_source_topic(tmp_path: Path) -> None:

@@ -237,12 +237,10 @@ def _command_replay(args: argparse.Namespace) -> int:
     )
     outcome = _run_with_externals(runner)
     _print_warnings(outcome.warnings)
-    report = report_dict(config, f'{args.engine} (replay)', outcome.report, outcome.run_wall_s)
+    report = node_run_report(config, outcome, args.record, f'{args.engine} (replay)')
+    report['replayed_from'] = str(args.bag)
     print(f'replay of {args.bag} ({topic})')
-    print(format_report(report))
-    if args.report_json is not None:
-        args.report_json.parent.mkdir(parents=True, exist_ok=True)
-        args.report_json.write_text(json.dumps(json_safe(report), indent=2) + '\n', encoding='utf-8')
+    _print_run_report(report, args.report_json)
     return 0
 
 
@@ -575,17 +573,24 @@ def _command_run(args: argparse.Namespace) -> int:
             report['bag'] = str(args.bag)
     else:
         report = _run_nodes(config, args)
+    _print_run_report(report, args.report_json)
+    return 0
+
+
+def _print_run_report(report: dict[str, object], report_json: Path | None) -> None:
+    """Print a run's report (with the whole command's time, from the interpreter's start) and
+    where its bag went; write it as JSON when asked."""
     command_s = process_age_s()
     report['command_wall_time_s'] = command_s
-    report['command_real_time_factor'] = float(report['duration_s']) / command_s if command_s > 0 else math.inf
+    duration_s = float(report['duration_s'])  # type: ignore[arg-type]
+    report['command_real_time_factor'] = duration_s / command_s if command_s > 0 else math.inf
     print(format_report(report))
     if report.get('bag'):
         print(f'bag written to {report["bag"]}')
-    if args.report_json is not None:
-        args.report_json.parent.mkdir(parents=True, exist_ok=True)
-        args.report_json.write_text(json.dumps(json_safe(report), indent=2) + '\n', encoding='utf-8')
-        print(f'report written to {args.report_json}')
-    return 0
+    if report_json is not None:
+        report_json.parent.mkdir(parents=True, exist_ok=True)
+        report_json.write_text(json.dumps(json_safe(report), indent=2) + '\n', encoding='utf-8')
+        print(f'report written to {report_json}')
 
 
 _IMPORTED = time.monotonic()
