@@ -12,6 +12,8 @@ play-operator charge balance.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numba import njit
@@ -32,6 +34,16 @@ from ._circuit_codes import (
     KIND_SSHI_PARALLEL,
     KIND_SSHI_SERIES,
 )
+
+_Function = TypeVar('_Function', bound=Callable[..., Any])
+
+
+def _without_refcounts(function: _Function) -> _Function:
+    """``njit(cache=True)`` without numba's reference counting of arrays (its option ``_nrt``,
+    which its type stubs do not know): for a loop whose arrays all belong to its caller."""
+    options: dict[str, Any] = {'cache': True, '_nrt': False}
+    return cast(_Function, njit(**options)(function))
+
 
 __all__ = [
     'filter_df2t',
@@ -185,6 +197,46 @@ def run_steps(
     energy integrals of ``forms`` and the hysteresis dissipation over the interval, and the
     stored energy ``sum_s stored_diag[s] state[s]^2 + sum_j w_j p_j^2 / 2`` at its end.
     """
+    n_kinks = 2 * play_state.size
+    _steps(
+        transition, charge_row, forms, known, state, hyst_state, play_state, thresholds, slopes, substeps, step_s,
+        has_hysteresis, stored_diag, out_states, out_hyst, out_energy, out_dissipated, out_stored,
+        np.zeros(transition.shape[1]), np.empty(state.size), np.zeros(forms.shape[0]), np.empty(n_kinks),
+        np.empty(n_kinks),
+    )  # fmt: skip
+
+
+# The loops of the kernels are compiled without numba's reference counting:
+# every array they touch is their caller's, allocated before the loop. With it, each inlined
+# helper's array arguments cost an atomic increment and decrement per call, which numba's
+# pruning does not remove in these loops: a third of the circuit kernel's time under perf.
+@_without_refcounts
+def _steps(
+    transition: np.ndarray,
+    charge_row: np.ndarray,
+    forms: np.ndarray,
+    known: np.ndarray,
+    state: np.ndarray,
+    hyst_state: np.ndarray,
+    play_state: np.ndarray,
+    thresholds: np.ndarray,
+    slopes: np.ndarray,
+    substeps: int,
+    step_s: float,
+    has_hysteresis: bool,
+    stored_diag: np.ndarray,
+    out_states: np.ndarray,
+    out_hyst: np.ndarray,
+    out_energy: np.ndarray,
+    out_dissipated: np.ndarray,
+    out_stored: np.ndarray,
+    z: np.ndarray,
+    s_next: np.ndarray,
+    acc_forms: np.ndarray,
+    kinks: np.ndarray,
+    g_scratch: np.ndarray,
+) -> None:
+    """`run_steps`' loop, with its scratch arrays."""
     ns = state.size
     nk = known.shape[1]
     nz = transition.shape[1]
@@ -192,11 +244,6 @@ def run_steps(
     i_vh = ns + nk
     i_dvh = nz - 1
     sub_s = step_s / substeps
-    z = np.zeros(nz)
-    s_next = np.empty(ns)
-    acc_forms = np.zeros(nf)
-    kinks = np.empty(2 * play_state.size)
-    g_scratch = np.empty(2 * play_state.size)
     vh = hyst_state[0]
     qp = hyst_state[1]
     for i in range(known.shape[0] - 1):
@@ -295,11 +342,11 @@ def _dot(row: np.ndarray, z: np.ndarray) -> float:
     return acc
 
 
-# Rows of tables are read in place by index (a slice would be a view whose reference count
-# the hot loops would pay for at every block).
+# Rows of tables are read in place by index, and arrays copied element by element: no views
+# or temporaries in the loops, which run without reference counting (see `_steps`).
 @njit(cache=True, inline='always')
 def _copy(src: np.ndarray, dst: np.ndarray) -> None:
-    """``dst[:] = src``, element by element (a slice is a view, see above)."""
+    """``dst[:] = src``, element by element (see above)."""
     for a in range(src.size):
         dst[a] = src[a]
 
@@ -564,6 +611,63 @@ def run_circuit_steps(
     section 8). ``out_mode`` is the mode at the end of each interval, ``out_counts[:, 0]`` the
     sensor wakes and ``out_counts[:, 1]`` the events located in it.
     """
+    nz = phi.shape[2]
+    n_kinks = 2 * play_state.size
+    _circuit_steps(
+        phi, charge, forms, active, guards, actions, scan_level, constants, force_row, voltage_row, clamp_row, known,
+        state, hyst_state, play_state, thresholds, slopes, mode_state, detector, substeps, step_s, has_hysteresis,
+        stored_diag, out_states, out_hyst, out_energy, out_dissipated, out_stored, out_mode, out_counts,
+        np.zeros((7, nz)), np.zeros(forms.shape[2] + 4), np.zeros((nz, nz)), np.zeros(3, dtype=np.int64),
+        np.zeros(9), np.empty((2, nz)), np.empty(n_kinks), np.empty(n_kinks),
+        np.zeros(actions.shape[0], dtype=np.bool_),
+    )  # fmt: skip
+
+
+@_without_refcounts  # see `_steps`
+def _circuit_steps(
+    phi: np.ndarray,
+    charge: np.ndarray,
+    forms: np.ndarray,
+    active: np.ndarray,
+    guards: np.ndarray,
+    actions: np.ndarray,
+    scan_level: np.ndarray,
+    constants: np.ndarray,
+    force_row: np.ndarray,
+    voltage_row: np.ndarray,
+    clamp_row: np.ndarray,
+    known: np.ndarray,
+    state: np.ndarray,
+    hyst_state: np.ndarray,
+    play_state: np.ndarray,
+    thresholds: np.ndarray,
+    slopes: np.ndarray,
+    mode_state: np.ndarray,
+    detector: np.ndarray,
+    substeps: int,
+    step_s: float,
+    has_hysteresis: bool,
+    stored_diag: np.ndarray,
+    out_states: np.ndarray,
+    out_hyst: np.ndarray,
+    out_energy: np.ndarray,
+    out_dissipated: np.ndarray,
+    out_stored: np.ndarray,
+    out_mode: np.ndarray,
+    out_counts: np.ndarray,
+    vectors: np.ndarray,
+    acc: np.ndarray,
+    gram: np.ndarray,
+    gram_key: np.ndarray,
+    hyst: np.ndarray,
+    rows: np.ndarray,
+    kinks: np.ndarray,
+    g_scratch: np.ndarray,
+    guarded: np.ndarray,
+) -> None:
+    """`run_circuit_steps`' loop, with its scratch arrays: ``vectors`` the seven state vectors of
+    a segment's walk (``z0 z z_seg e zb eb ztmp``), ``guarded[m]`` whether mode ``m`` has a guard
+    to watch (SECE's off mode has none), the rest as named there."""
     ns = state.size
     nk = known.shape[1]
     nz = phi.shape[2]
@@ -577,25 +681,18 @@ def run_circuit_steps(
     min_swing = constants[CC_MIN_SWING]
     levels = phi.shape[1] - 1
     total_ticks = np.int64(1) << levels
-    z0 = np.zeros(nz)
-    z = np.zeros(nz)
-    z_seg = np.zeros(nz)
-    e = np.zeros(nz)
-    zb = np.zeros(nz)
-    eb = np.zeros(nz)
-    acc = np.zeros(nf + 4)
-    gram = np.zeros((nz, nz))
-    gram_key = np.zeros(3, dtype=np.int64)
-    hyst = np.zeros(9)
+    z0, z, z_seg, e, zb, eb, ztmp = vectors[0], vectors[1], vectors[2], vectors[3], vectors[4], vectors[5], vectors[6]
     hyst[7] = 1.0 if kind in (KIND_BRIDGE, KIND_SSHI_PARALLEL) else 0.0
     hyst[8] = i_vh
-    rows = np.empty((2, nz))
-    rows[0] = voltage_row
-    rows[1] = clamp_row
-    ztmp = np.zeros(nz)
+    for c in range(nz):
+        rows[0, c] = voltage_row[c]
+        rows[1, c] = clamp_row[c]
     tick_s = sub_s / total_ticks
-    kinks = np.empty(2 * play_state.size)
-    g_scratch = np.empty(2 * play_state.size)
+    for m in range(actions.shape[0]):
+        guarded[m] = False
+        for g in range(actions.shape[1]):
+            if actions[m, g] != ACTION_NONE:
+                guarded[m] = True
     vh = hyst_state[0]
     qp = hyst_state[1]
     mode = int(mode_state[0])
@@ -650,7 +747,7 @@ def run_circuit_steps(
                 j = levels - max(scan_level[mode], refine)
                 refine = max(refine - 1, 0)
                 seg_end = min(((tick >> j) + 1) << j, total_ticks)
-                check = n_events < MAX_EVENTS_PER_SUBSTEP
+                check = guarded[mode] and n_events < MAX_EVENTS_PER_SUBSTEP
                 aligned = (tick & ((np.int64(1) << j) - 1)) == 0 and seg_end - tick == np.int64(1) << j
                 z[i_vh] = vh
                 whole = False  # the tabled block taken whole, nothing crossed in it
