@@ -326,8 +326,15 @@ def _steps(
 # energy goes to storage, then mode 0); ACTION_BURST (the sensor node wakes).
 
 #: After the bridge closes (or the sensor drains the storage under it) the segments start at
-#: ``H / 2^REFINE_LEVEL`` and double, one level per segment, up to the mode's own length.
+#: ``H / 2^REFINE_LEVEL`` and double every REFINE_SEGMENTS segments, up to the mode's own
+#: length: the transient decays as ``exp(-t / (2 R_on C_F))``, 7 us. Measured, the stack's
+#: balance of the parallel SSHI at 1, 2 and 4 segments a level: 20 s of road E into the sensor
+#: node (45 wakes a second, each a 0.3 V drop of ``V_s`` under the conducting bridge) 1.1e-4,
+#: 4.3e-5, 2.7e-5; road E at 100 km/h into a 1 V battery (the road moves ``v_p`` past the clamp
+#: during a ring, and the bridge closes on it when the ring ends) 2.3e-4 at 2, 7.9e-5 at 4;
+#: no time measurable on a class C road.
 REFINE_LEVEL = 14
+REFINE_SEGMENTS = 4
 #: Events one sub-step may hold before its guards are ignored for its rest: a diode at the
 #: edge of conduction whose current the hysteresis element's dead band holds at zero can
 #: otherwise switch on and off at every tick (seen on roads, a few sub-steps a minute).
@@ -605,11 +612,12 @@ def run_circuit_steps(
 ) -> None:
     """Advance ``known.shape[0] - 1`` sample intervals of a circuit model (see above).
 
-    As `run_steps`, plus: ``mode_state[0]`` the circuit's mode, ``detector`` the switching
-    instants' peak detector (``[F_prev, last nonzero dF, last extremum, its sign (0 none),
-    samples seen]``). At each sample instant the detector may start a ring (MODEL.md
-    section 8). ``out_mode`` is the mode at the end of each interval, ``out_counts[:, 0]`` the
-    sensor wakes and ``out_counts[:, 1]`` the events located in it.
+    As `run_steps`, plus: ``mode_state`` the circuit's mode and the fine segments left after a
+    closing (see REFINE_LEVEL), ``detector`` the switching instants' peak detector (``[F_prev,
+    last nonzero dF, last extremum, its sign (0 none), samples seen]``). At each sample instant
+    the detector may start a ring (MODEL.md section 8). ``out_mode`` is the mode at the end of
+    each interval, ``out_counts[:, 0]`` the sensor wakes and ``out_counts[:, 1]`` the events
+    located in it.
     """
     nz = phi.shape[2]
     n_kinks = 2 * play_state.size
@@ -696,7 +704,7 @@ def _circuit_steps(
     vh = hyst_state[0]
     qp = hyst_state[1]
     mode = int(mode_state[0])
-    refine = 0
+    refine = int(mode_state[1])
     for i in range(known.shape[0] - 1):
         for m in range(nf):
             out_energy[i, m] = 0.0
@@ -744,7 +752,7 @@ def _circuit_steps(
             n_events = 0
             dv = 0.0
             while tick < total_ticks:
-                j = levels - max(scan_level[mode], refine)
+                j = levels - max(scan_level[mode], refine // REFINE_SEGMENTS)  # refine: segments left
                 refine = max(refine - 1, 0)
                 seg_end = min(((tick >> j) + 1) << j, total_ticks)
                 check = guarded[mode] and n_events < MAX_EVENTS_PER_SUBSTEP
@@ -871,7 +879,7 @@ def _circuit_steps(
                         if has_hysteresis and (mode in (1, 2) or action == ACTION_BURST):
                             # the bridge has just closed onto the storage, or the storage has just
                             # dropped under it: a fast transient; solve v_h in fine segments first
-                            refine = REFINE_LEVEL
+                            refine = (REFINE_LEVEL + 1) * REFINE_SEGMENTS - 1
                     n_events += 1
                     acc[nf + 3] += 1.0
                 for m in range(nf):
@@ -899,6 +907,7 @@ def _circuit_steps(
     hyst_state[0] = vh
     hyst_state[1] = qp
     mode_state[0] = mode
+    mode_state[1] = refine
 
 
 @njit(cache=True)

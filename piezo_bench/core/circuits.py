@@ -457,7 +457,7 @@ class CircuitSimulator:
         self._state = np.zeros(ns)
         self._hyst_state = np.zeros(2)
         self._play_state = np.zeros(hyst.n_operators)
-        self._mode = np.zeros(1, dtype=np.int64)
+        self._mode = np.zeros(2, dtype=np.int64)  # the mode, and the fine segments left after a closing
         self._detector = np.zeros(5)
         self._last_known: FloatArray | None = None
         self._next_index = 0
