@@ -143,6 +143,32 @@ def test_energy_balances_close_with_hysteresis_on_a_road(name: str) -> None:
     assert result.circuit['energy_balance']['relative_residual'] < 1e-9  # type: ignore[index]
 
 
+@pytest.mark.parametrize(
+    ('road', 'circuit'),
+    [
+        # small swings: the parallel ring holds the element's operators at their kinks
+        (
+            RoadParams(road_class='A', speed_m_per_s=5.0 / 3.6),
+            CircuitParams(circuit='sshi_parallel', dc_load='battery', battery_v=1.0),
+        ),
+        # the road moves v_p past the clamp during a ring; the bridge closes on it at its end
+        (
+            RoadParams(road_class='E', speed_m_per_s=100.0 / 3.6),
+            CircuitParams(circuit='sshi_parallel', dc_load='battery', battery_v=1.0),
+        ),
+        (
+            RoadParams(road_class='E', speed_m_per_s=100.0 / 3.6),
+            CircuitParams(circuit='bridge', dc_load='battery', battery_v=1.0),
+        ),
+        # 45 sensor wakes a second, each dropping V_s under the conducting bridge
+        (RoadParams(road_class='E'), CircuitParams(circuit='sshi_parallel', dc_load='sensor')),
+    ],
+)
+def test_energy_balances_close_on_the_roads_that_strain_them(road: RoadParams, circuit: CircuitParams) -> None:
+    result = simulate_road(road, duration_s=20.0, circuit=circuit)
+    assert result.report.energy_balance.relative_residual < 1e-4
+
+
 def test_the_sensor_nodes_wakes_and_quiescent_draw_are_the_energy_it_took() -> None:
     circuit = CircuitParams(circuit='sshi_series', dc_load='sensor')
     result = simulate_utm(SineExcitation(1000.0, 2.0), 20.0, circuit=circuit)

@@ -83,8 +83,13 @@ DIODE_TOLERANCE_V = 1e-9
 #: energy balance of SSHI parallel on the road goes from 5.2e-4 at 64 ring blocks to 3.4e-5
 #: at 256, SECE's on the UTM from 1.1e-2 at 8 to 1.1e-5, the bridge's on the road from
 #: 1.6e-3 at COND_LEVEL 0 to 1.1e-5 at 3. Without hysteresis (no v_h to solve) the rings
-#: need only RING_BLOCKS_LINEAR, to see their end.
+#: need only RING_BLOCKS_LINEAR, to see their end. The parallel SSHI's ring swings the
+#: element from v_p to -gamma v_p, and small swings hold its operators at their kinks: on
+#: road A at 5 / 20 km/h its balance is 2.2e-4 / 9.7e-5 at 256 blocks and 5.7e-5 / 2.5e-5 at
+#: RING_BLOCKS_PARALLEL (50 % more time on a class C road); SECE's and the series SSHI's
+#: there are 4.4e-5 and 3.2e-6 or less at 256.
 RING_BLOCKS = 256.0
+RING_BLOCKS_PARALLEL = 512.0
 COND_LEVEL = 5
 RING_BLOCKS_LINEAR = 8.0
 
@@ -434,7 +439,9 @@ class CircuitSimulator:
         # rings are scanned in blocks of at most an eighth of their period, so that a ring
         # that starts and ends inside one sub-step is still seen to end
         hysteresis = model.outputs.hysteresis.n_operators > 0
-        blocks = RING_BLOCKS if hysteresis else RING_BLOCKS_LINEAR
+        blocks = RING_BLOCKS_LINEAR
+        if hysteresis:
+            blocks = RING_BLOCKS_PARALLEL if model.params.circuit == 'sshi_parallel' else RING_BLOCKS
         ring_level = max(0, math.ceil(math.log2(sub_s / (model.ring_period_s / blocks))))
         if ring_level > LEVELS - 4:
             msg = (
