@@ -402,6 +402,17 @@ def test_a_recorded_replay_says_where_its_bag_went(ros_env: dict[str, str], tmp_
     assert read_frame_topics(again, {'/stack/force'})['/stack/force']  # the recording is a readable bag
 
 
+def test_the_report_file_is_written_when_the_printout_is_not_read(tmp_path: Path) -> None:
+    """``piezo-bench run ... --report-json F | head -1``: the reader gone must not cost the file."""
+    report = tmp_path / 'report.json'
+    command = [sys.executable, '-m', 'piezo_bench.bench.cli', 'run', 'utm', '--engine', 'inprocess']
+    process = subprocess.Popen([*command, '--duration-s', '1', '--report-json', str(report)], stdout=subprocess.PIPE)
+    assert process.stdout is not None
+    process.stdout.close()  # before it prints anything: its first write meets a broken pipe
+    assert process.wait(timeout=120) == 0
+    assert json.loads(report.read_text())['duration_s'] == 1.0
+
+
 def test_replay_refuses_a_bag_without_a_source_topic(tmp_path: Path) -> None:
     from piezo_bench.bag import SplitBagWriter
 

@@ -439,7 +439,8 @@ def _refuse_unused_circuit_options(config: RunConfig, given: dict[str, object]) 
         if name == 'storage_uf' and params.holds_voltage:
             msg = f'{flag} does not apply with --battery-v: the battery holds the storage voltage'
         elif name == 'load_kohm':
-            msg = f"{flag} is the resistor's; the DC load behind {circuit} is --dc-load-kohm"
+            loads = '--battery-v, --dc-load-kohm or --sensor-node'
+            msg = f"{flag} is the resistor's; the DC load behind {circuit} is {loads}"
         else:
             users = [c for c in CIRCUITS if field in CircuitParams(circuit=c).used_fields()]
             msg = f'{flag} does not apply to {circuit}; it is for --circuit {_either(users)}'
@@ -579,17 +580,19 @@ def _command_run(args: argparse.Namespace) -> int:
 
 def _print_run_report(report: dict[str, object], report_json: Path | None) -> None:
     """Print a run's report (with the whole command's time, from the interpreter's start) and
-    where its bag went; write it as JSON when asked."""
+    where its bag went; write it as JSON when asked, first: a reader that stops reading the
+    printout early (``| head``) must not cost the file."""
     command_s = process_age_s()
     report['command_wall_time_s'] = command_s
     duration_s = float(report['duration_s'])  # type: ignore[arg-type]
     report['command_real_time_factor'] = duration_s / command_s if command_s > 0 else math.inf
+    if report_json is not None:
+        report_json.parent.mkdir(parents=True, exist_ok=True)
+        report_json.write_text(json.dumps(json_safe(report), indent=2) + '\n', encoding='utf-8')
     print(format_report(report))
     if report.get('bag'):
         print(f'bag written to {report["bag"]}')
     if report_json is not None:
-        report_json.parent.mkdir(parents=True, exist_ok=True)
-        report_json.write_text(json.dumps(json_safe(report), indent=2) + '\n', encoding='utf-8')
         print(f'report written to {report_json}')
 
 
