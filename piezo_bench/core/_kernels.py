@@ -675,7 +675,8 @@ def _circuit_steps(
 ) -> None:
     """`run_circuit_steps`' loop, with its scratch arrays: ``vectors`` the seven state vectors of
     a segment's walk (``z0 z z_seg e zb eb ztmp``), ``guarded[m]`` whether mode ``m`` has a guard
-    to watch (SECE's off mode has none), the rest as named there."""
+    to watch (the off mode of SECE and of the series SSHI has none but the sensor node's wake),
+    the rest as named there."""
     ns = state.size
     nk = known.shape[1]
     nz = phi.shape[2]
