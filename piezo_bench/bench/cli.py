@@ -354,6 +354,8 @@ def _command_report(args: argparse.Namespace) -> int:
         print(format_report({**stored, 'scenario': scenario, 'config': config}, header=False))
     for path in files:
         print(f'plot written to {path}')
+    if args.out is None:
+        print('plots: give --out DIR to write them')
     return 0
 
 

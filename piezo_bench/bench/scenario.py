@@ -100,7 +100,7 @@ class RunConfig:
         if self.scenario == 'utm' and self.waveform == 'profile' and not self.profile:
             msg = 'waveform profile needs --profile FILE.csv'
             raise ParameterError(msg)
-        for name in ('storage_uf', 'inversion_inductance_mh', 'dc_load_kohm'):
+        for name in ('storage_uf', 'inversion_inductance_mh', 'dc_load_kohm', 'battery_v'):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0.0):
                 msg = f'{name} must be > 0, got {value!r}'

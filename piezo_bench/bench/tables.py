@@ -85,12 +85,14 @@ def format_circuit(circuit: Mapping[str, Any]) -> str:
             f'Circuit: the resistor ({params}) takes all of E_ele, {balance["electrical_J"] * 1e3:.4f} mJ: '
             f'P_dc_load {circuit["P_dc_load_W"] * 1e3:.4f} mW'
         )
+    wakes = ''
+    if circuit['parameters'].get('dc_load') == 'sensor':
+        wakes = f'; sensor wakes {circuit["sensor_wakes"]} ({circuit["sensor_wakes_per_min"]:.1f} per minute)'
     lines = [
         f'Circuit: {params}',
         f'  P into storage {circuit["P_into_storage_W"] * 1e3:.4f} mW, P DC load {circuit["P_dc_load_W"] * 1e3:.4f} mW,'
         f' losses: diodes {circuit["P_diodes_W"] * 1e3:.4f} mW, switch {circuit["P_switch_W"] * 1e3:.4f} mW',
-        f'  storage at {circuit["storage_voltage_V"]:.3f} V at the end; sensor wakes {circuit["sensor_wakes"]}'
-        f' ({circuit["sensor_wakes_per_min"]:.1f} per minute)',
+        f'  storage at {circuit["storage_voltage_V"]:.3f} V at the end' + wakes,
         f'  E_ele {balance["electrical_J"] * 1e3:.4f} = E_dc_load {balance["dc_load_J"] * 1e3:.4f}'
         f' + E_diodes {balance["diodes_J"] * 1e3:.4f} + E_switch {balance["switch_J"] * 1e3:.4f}'
         f' + dE_storage {balance["storage_change_J"] * 1e3:.4f}'
