@@ -32,6 +32,7 @@ transducer:
     use_sim_time: true
     sample_rate_hz: 1000.0
     substeps: 1
+    driven_by: strut             # the quarter car's strut (/strut/law, /strut/drive); force: /stack/force
     stack:                       # Table 5 (MODEL.md section 1)
       mass_kg: 0.0158
       damping_n_s_per_m: 885.6

@@ -20,6 +20,7 @@ transducer:
     use_sim_time: true
     sample_rate_hz: 1000.0
     substeps: 1
+    driven_by: force             # the force on /stack/force (the UTM); strut: a quarter car's strut
     stack:                       # Table 5 (MODEL.md section 1)
       mass_kg: 0.0158
       damping_n_s_per_m: 885.6

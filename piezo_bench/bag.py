@@ -332,7 +332,7 @@ def read_frame_topics(path: str | Path, topics: set[str] | None = None) -> dict[
     finally:
         reader.close()
     for topic, items in frames.items():
-        if topic in TOPICS and not TOPICS[topic].is_frame:  # /stack/law: one latched sample
+        if topic in TOPICS and not TOPICS[topic].is_frame:  # /stack/law, /strut/law: one latched sample
             continue
         items.sort(key=lambda f: f.sequence)
         for expected, frame in enumerate(items):

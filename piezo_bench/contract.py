@@ -34,6 +34,7 @@ __all__ = [
     'inputs_of',
     'markdown_table',
     'parse_law',
+    'ports_of',
     'qos_spec',
     'split_law',
 ]
@@ -121,10 +122,29 @@ _TOPIC_LIST = (
         '/stack/force',
         _MULTI,
         'frame',
-        'force on the stack F (the UTM, or the strut force of the quarter car)',
-        ('utm', 'quarter_car', 'player'),
+        "force on the stack F: the UTM's (read by the transducer), or on a road the strut force as the "
+        "transducer's step closed it (published by the transducer)",
+        ('utm', 'player', 'transducer'),
         ('transducer', 'daq', 'recorder', 'live_view'),
         (Channel('force_N', 'N', 'force'),),
+    ),
+    Topic(
+        '/strut/drive',
+        _MULTI,
+        'frame',
+        "the strut's blocked force F_b = k2 (x1 - x2) + b2 (x1' - x2'): its force on a stack held at x = 0",
+        ('quarter_car',),
+        ('transducer', 'recorder'),
+        (Channel('blocked_force_N', 'N'),),
+    ),
+    Topic(
+        '/strut/law',
+        _MULTI,
+        'latched',
+        "the strut's side of the stack's port: spring k2 and damper b2 in series with it (one sample)",
+        ('quarter_car',),
+        ('transducer', 'recorder'),
+        (Channel('stiffness_n_per_m', 'N/m'), Channel('damping_n_s_per_m', 'N s/m')),
     ),
     Topic(
         '/stack/motion',
@@ -346,6 +366,25 @@ def frame_topics_of(nodes: tuple[str, ...] | list[str], circuit: bool = False) -
         for name in FRAME_TOPICS
         if any(n in TOPICS[name].publishers for n in nodes) and (circuit or not TOPICS[name].circuit_only)
     )
+
+
+def ports_of(node: str, bench: tuple[str, ...] | list[str]) -> tuple[set[str], set[str]]:
+    """The topics ``node`` publishes and reads in a bench of the nodes ``bench``.
+
+    A frame topic the contract lets a node both publish and read is read where another node
+    of the bench publishes it, and published where none does: the transducer reads the UTM's
+    `/stack/force`, and on a road publishes the strut force there itself.
+    """
+    others = [n for n in bench if n != node]
+    published, read = set(), set()
+    for topic in TOPICS.values():
+        either = topic.is_frame and node in topic.publishers and node in topic.readers
+        fed = any(n in topic.publishers for n in others)
+        if node in topic.publishers and not (either and fed):
+            published.add(topic.name)
+        if node in topic.readers and not (either and not fed):
+            read.add(topic.name)
+    return published, read
 
 
 def inputs_of(node: str, circuit: bool = False) -> tuple[str, ...]:

@@ -219,6 +219,39 @@ def test_the_transducer_node_loads_what_identify_writes(ros_env: dict[str, str],
     assert stiffness == pytest.approx(fitted.stiffness_n_per_m + 12.0**2 / 3.0e-6, rel=1e-12)  # k + T^2 / C
 
 
+def test_the_car_announces_its_strut_and_a_force_driven_stack_refuses_it(ros_env: dict[str, str]) -> None:
+    """The quarter car latches its strut (k2, b2 of Table 7) on /strut/law; a transducer left at
+    driven_by:=force (the UTM's) that hears it stops with one line that says what to set."""
+    from std_msgs.msg import Float64MultiArray
+
+    from piezo_bench.frames import decode
+
+    road = ['--params-file', str(config_dir() / 'road.yaml')]
+    strut = decode(_read_latched(ros_env, 'quarter_car', '/strut/law', Float64MultiArray, road))
+    assert float(strut.channel('stiffness_n_per_m')[0]) == 50000.0
+    assert float(strut.channel('damping_n_s_per_m')[0]) == 5000.0
+    car = subprocess.Popen(
+        [sys.executable, '-m', 'piezo_bench.nodes.quarter_car', '--ros-args', *road],
+        env=ros_env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        stack = subprocess.run(
+            [sys.executable, '-m', 'piezo_bench.nodes.transducer', '--ros-args', *road, '-p', 'driven_by:=force'],
+            env=ros_env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        car.terminate()
+        car.wait(timeout=30)
+    assert stack.returncode != 0
+    assert 'this transducer is driven_by:=force (/stack/force): start it with -p driven_by:=strut' in stack.stderr
+    assert 'Traceback' not in stack.stderr
+
+
 def test_profile_dir_makes_every_node_write_its_profile(ros_env: dict[str, str], tmp_path: Path) -> None:
     """The developers' switch is a node parameter the runner passes on (--profile-dir)."""
     import pstats

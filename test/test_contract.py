@@ -21,6 +21,7 @@ from piezo_bench.contract import (
     frame_topics_of,
     inputs_of,
     markdown_table,
+    ports_of,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -51,13 +52,35 @@ def test_what_is_derived_from_the_contract() -> None:
     assert '/bench/heartbeat' not in DEFAULT_RECORDED
     circuit = {'/stack/circuit', '/harvester/storage'}  # published only with an interface circuit
     assert {name for name in FRAME_TOPICS if TOPICS[name].circuit_only} == circuit
-    assert set(frame_topics_of(PIPELINES['utm'])) == set(FRAME_TOPICS) - {'/road/height', '/car/state', *circuit}
+    # the transducer reads the UTM's force; on a road it closes the strut force and publishes it
+    utm_published, utm_read = ports_of('transducer', PIPELINES['utm'])
+    road_published, road_read = ports_of('transducer', PIPELINES['road'])
+    assert '/stack/force' in utm_read - utm_published
+    assert '/stack/force' in road_published - road_read
+    assert {'/strut/drive', '/strut/law'} <= road_read
+    road_only = {'/road/height', '/car/state', '/strut/drive'}
+    assert set(frame_topics_of(PIPELINES['utm'])) == set(FRAME_TOPICS) - {*road_only, *circuit}
     assert set(frame_topics_of(PIPELINES['road'])) == set(FRAME_TOPICS) - circuit
     assert set(frame_topics_of(PIPELINES['road'], circuit=True)) == set(FRAME_TOPICS)
     assert inputs_of('harvester') == ('/stack/voltage',)
     assert inputs_of('harvester', circuit=True) == ('/stack/voltage', '/stack/circuit')
     for column, (topic, channel) in EXPORT_COLUMNS.items():
         assert channel in TOPICS[topic].channel_names, column
+
+
+@pytest.mark.parametrize(('scenario', 'source'), [('road', None), ('road', 'player'), ('utm', None), ('utm', 'player')])
+def test_an_outside_transducer_is_held_to_its_ports_in_runs_and_replays(
+    tmp_path: Path, scenario: str, source: str | None
+) -> None:
+    """On a road the transducer publishes the strut force, at the UTM it reads the force; a
+    replay's player stands in for the source and does not change which."""
+    runner = BenchRunner(scenario, {}, source=source, external=('transducer',), total_frames=10, log_dir=tmp_path)
+    frames, latched, inputs = runner.external_ports('transducer')
+    assert ('/stack/force' in frames) is (scenario == 'road')
+    assert ('/stack/force' in inputs) is (scenario == 'utm')
+    assert ('/strut/drive' in inputs) is (scenario == 'road')
+    assert ('/stack/law' in latched) is (scenario == 'road')  # the car reads it
+    assert {'/stack/motion', '/stack/voltage', '/stack/energy'} <= set(frames)
 
 
 @pytest.mark.parametrize('circuit', [None, 'sshi_parallel'])
@@ -77,7 +100,9 @@ def test_a_recorded_run_carries_the_contracts_channels(
     ).run()
     frames = read_frame_topics(bag)
     published = {name for name in FRAME_TOPICS if circuit or not TOPICS[name].circuit_only}
-    assert set(frames) == {*published, '/stack/law'}
+    laws = {name for name, t in TOPICS.items() if t.qos == 'latched' and t.channels}  # one-sample frames
+    assert laws == {'/stack/law', '/strut/law'}
+    assert set(frames) == {*published, *laws}
     for topic, items in frames.items():
         assert {f.channels for f in items} == {TOPICS[topic].channel_names}, topic
 
@@ -158,13 +183,7 @@ def test_every_node_publishes_and_reads_what_the_contract_says(
     thread = threading.Thread(target=run, daemon=True)
     thread.start()
     names = sorted({*PIPELINES['road'], 'recorder' if recorded else 'live_view'})
-    expected = {
-        name: (
-            {t.name for t in TOPICS.values() if name in t.publishers},
-            {t.name for t in TOPICS.values() if name in t.readers},
-        )
-        for name in names
-    }
+    expected = {name: ports_of(name, names) for name in names}
     try:
         graph = _graph_of(domain, expected)
     finally:

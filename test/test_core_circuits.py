@@ -9,6 +9,7 @@ import pytest
 
 from piezo_bench.core import (
     HysteresisParams,
+    ProfileRoad,
     QuarterCarParams,
     RoadGenerator,
     RoadParams,
@@ -214,6 +215,26 @@ def test_the_split_engine_steps_the_circuit_as_the_in_process_road_does() -> Non
     assert tight is not None
     assert split is not None
     assert split['P_dc_load_W'] == pytest.approx(tight['P_dc_load_W'], rel=0.01)
+
+
+@pytest.mark.parametrize('circuit', INTERFACE)
+def test_the_split_engine_agrees_with_the_tight_one_for_every_circuit(circuit: str) -> None:
+    """The node bench's coupling (the split engine) within 0.2 % of the tight engine, on a road and on a
+    smooth sine: a ring moves the stack's stroke within a millisecond, and through the strut's damper
+    (``F = F_b - k2 x - b2 x'``, closed in the stack's step) the switching detector sees it at once."""
+    t = np.arange(0, 8001) * H
+    sine = ProfileRoad(t, 0.005 * np.sin(2 * np.pi * 2.0 * t))  # a 2 Hz swell of 5 mm
+    # a detector hysteresis of 2 N: on a smooth swell the tight engine's detector also answers the ring's
+    # own ~0.2 N kick of the unsprung mass with another ring (see README), which a frame's lag cannot see
+    cases = [(RoadParams(), CircuitParams(circuit=circuit)), (sine, CircuitParams(circuit=circuit, min_swing_n=2.0))]
+    for road, params in cases:
+        tight = simulate_road(road, duration_s=8.0, circuit=params)
+        split = simulate_road_split(road, duration_s=8.0, circuit=params)
+        assert tight.circuit is not None
+        assert split.circuit is not None
+        for name in ('P_into_storage_W', 'P_dc_load_W'):
+            assert split.circuit[name] == pytest.approx(tight.circuit[name], rel=2e-3), (road, name)
+        assert split.report.ideal.P_mec_in_W == pytest.approx(tight.report.ideal.P_mec_in_W, rel=2e-3)
 
 
 def test_frames_of_any_length_give_the_same_samples() -> None:

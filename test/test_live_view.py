@@ -17,6 +17,7 @@ from typing import Any
 import pytest
 
 from piezo_bench.bag import read_frame_topics
+from piezo_bench.contract import TOPICS
 from piezo_bench.foxglove_view import CIRCUIT_TOPICS, DEFAULT_TOPICS, json_schema, schemas
 
 REPO = Path(__file__).resolve().parents[1]
@@ -136,7 +137,7 @@ def test_the_foxglove_export_reads_back_crc_checked(ros_env: dict[str, str], tmp
         summary = reader.get_summary()
         assert summary is not None
         by_topic = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
-    frame_topics = [t for t in read_frame_topics(bag) if t != '/stack/law']
+    frame_topics = [t for t in read_frame_topics(bag) if TOPICS[t].is_frame]  # not the one-sample laws
     assert set(counts) == set(schemas(frame_topics))
     for topic in frame_topics:
         assert counts[topic] == 2001, topic  # every sample of the 2 s run

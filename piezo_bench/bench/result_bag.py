@@ -1,8 +1,9 @@
 """An in-process run written as the bag the node bench would have recorded.
 
-Same frame topics, channels, frame size and sim time as the nodes publish, plus the
-configuration and the final report, so that ``report``, ``export`` and ``replay`` treat
-both engines' bags alike.
+The frame topics ``report``, ``export`` and ``replay`` read, with the nodes' channels, frame
+size and sim time, plus the configuration and the final report, so that they treat both
+engines' bags alike. The node bench's plumbing between its own nodes (the laws, the strut's
+blocked force, the residual force, ``/stack/circuit``) is not written.
 """
 
 from __future__ import annotations

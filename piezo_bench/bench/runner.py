@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..boundary import FrameCheck
-from ..contract import TOPICS, frame_topics_of
+from ..contract import TOPICS, frame_topics_of, ports_of
 from ..foxglove_view import CIRCUIT_TOPICS, DEFAULT_TOPICS
 from ..frames import CREDIT_WINDOW_FRAMES
 from ..share import config_dir, share_file
@@ -211,15 +211,20 @@ class BenchRunner:
         """What an outside node ``name`` must do here, by the contract: the frame topics it
         publishes and the latched ones, each read by another node of this bench, and the
         frame topics it reads that this bench publishes."""
-        others = [n for n in self._node_list() if n != name]
+        # the player stands in for the scenario's source and publishes what it would (the
+        # contract lists it with both source topics)
+        bench = [SOURCES[self.scenario] if n == 'player' else n for n in self._node_list()]
+        name = SOURCES[self.scenario] if name == 'player' else name
+        others = [n for n in bench if n != name]
+        published, read = ports_of(name, bench)
         frames, latched, inputs = [], [], []
         for topic in TOPICS.values():
             if topic.circuit_only and not self.with_circuit:
                 continue
             read_here = any(n in topic.readers for n in others)
-            if name in topic.publishers and read_here and topic.qos in ('frame', 'latched'):
+            if topic.name in published and read_here and topic.qos in ('frame', 'latched'):
                 (frames if topic.is_frame else latched).append(topic.name)
-            if name in topic.readers and topic.is_frame and any(n in topic.publishers for n in others):
+            if topic.name in read and topic.is_frame and any(n in topic.publishers for n in others):
                 inputs.append(topic.name)
         return tuple(frames), tuple(latched), tuple(inputs)
 

@@ -224,11 +224,13 @@ class RunConfig:
         stack = stack_overrides(self.stack) if self.stack is not None else {}
         circuit = self.circuit_params()
         harvester: dict[str, Any] = {'load.resistance_ohm': self.load_kohm * 1e3}
+        drive = 'strut' if self.scenario == 'road' else 'force'
         if not circuit.is_resistive:
             harvester.update({k: v for k, v in asdict(circuit).items() if k != 'resistance_ohm'})
         overrides: dict[str, dict[str, Any]] = {
             'harvester': harvester,
-            'transducer': {'substeps': self.substeps, **stack},
+            # on a road the car's strut drives the stack (`TransducerNode`), at the UTM its force
+            'transducer': {'substeps': self.substeps, 'driven_by': drive, **stack},
             'efficiency_monitor': {'period_s': 0.0 if period is None else float(period)},
         }
         if self.scenario == 'road':

@@ -50,6 +50,8 @@ _EXPORTS: dict[str, str] = {
     'simulate_road': 'engine',
     'simulate_road_split': 'engine',
     'StackLaw': 'quarter_car',
+    'StrutLaw': 'quarter_car',
+    'build_strut_driven_model': 'quarter_car',
     'residual_force': 'quarter_car',
     'simulate_utm': 'engine',
     'spatial_psd': 'road',
@@ -96,7 +98,15 @@ if TYPE_CHECKING:
         RoadParams,
         TransducerParams,
     )
-    from .quarter_car import QuarterCarPlant, StackLaw, build_road_model, residual_force, rigid_stack_transfer
+    from .quarter_car import (
+        QuarterCarPlant,
+        StackLaw,
+        StrutLaw,
+        build_road_model,
+        build_strut_driven_model,
+        residual_force,
+        rigid_stack_transfer,
+    )
     from .road import ProfileRoad, RoadFrame, RoadGenerator, iso8608_psd, spatial_psd
     from .stepping import ENERGY_FLOWS, CoupledModel, StepFrame, StepSimulator, compile_kernels, warm_up_kernels
     from .transducer import build_force_driven_model
@@ -133,9 +143,11 @@ __all__ = [
     'StepExcitation',
     'StepFrame',
     'StepSimulator',
+    'StrutLaw',
     'TransducerParams',
     'build_force_driven_model',
     'build_road_model',
+    'build_strut_driven_model',
     'compile_kernels',
     'iso8608_psd',
     'quantise',

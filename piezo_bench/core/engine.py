@@ -29,7 +29,14 @@ from .efficiency import (
 from .errors import ParameterError, require_positive
 from .measurement import MeasurementChain
 from .params import CircuitParams, DaqParams, LoadParams, QuarterCarParams, RoadParams, TransducerParams
-from .quarter_car import QuarterCarPlant, StackLaw, build_road_model, residual_force
+from .quarter_car import (
+    QuarterCarPlant,
+    StackLaw,
+    StrutLaw,
+    build_road_model,
+    build_strut_driven_model,
+    residual_force,
+)
 from .road import ProfileRoad, RoadGenerator
 from .stepping import CoupledModel, StepFrame, StepSimulator, concatenate_frames
 from .transducer import build_force_driven_model
@@ -449,11 +456,12 @@ def simulate_road_split(
 ) -> SimulationResult:
     """The node bench's coupling, in one process: quarter car and stack split into frames.
 
-    Frame ``k`` of the strut force comes from the quarter car carrying the stack as its
-    announced `StackLaw`, with the stack's residual force of frame ``k - residual_lag_frames``
-    (each sample delayed by that many frames); the stack then integrates frame ``k`` of that
-    force exactly. This is what the ``quarter_car`` and ``transducer`` nodes compute, sample
-    for sample.
+    Frame ``k`` of the strut's blocked force ``F_b`` (`StrutLaw`) comes from the quarter car
+    carrying the stack as its announced `StackLaw`, with the stack's residual force of frame
+    ``k - residual_lag_frames`` (each sample delayed by that many frames); the stack, in
+    series with the strut's spring and damper, then integrates frame ``k`` exactly, the
+    strut force ``F = F_b - k2 x - b2 x'`` closed inside its step. This is what the
+    ``quarter_car`` and ``transducer`` nodes compute, sample for sample.
     """
     if not isinstance(residual_lag_frames, int) or residual_lag_frames < 1:
         msg = f'residual_lag_frames must be an integer >= 1, got {residual_lag_frames!r}'
@@ -467,14 +475,15 @@ def simulate_road_split(
     h = 1.0 / sample_rate
     n = _sample_count(duration_s, h)
     plant = QuarterCarPlant(car, h, StackLaw.of(transducer))
-    sim = _stack_simulator(lambda g: build_force_driven_model(transducer, g), circuit, load, h, 1)
+    strut = StrutLaw.of(car)
+    sim = _stack_simulator(lambda g: build_strut_driven_model(transducer, g, strut), circuit, load, h, 1)
     heights, x1, x2, frames = [], [], [], []
     residuals = [np.zeros(frame_size)] * residual_lag_frames  # those of frames k - lag .. k - 1
     for first in range(0, n, frame_size):
         count = min(frame_size, n - first)
         road_frame = source.generate(count)
         plant_frame = plant.advance(road_frame.height, residuals.pop(0)[:count])
-        stack_frame = sim.advance(plant_frame.force[:, None])
+        stack_frame = sim.advance(plant_frame.blocked_force[:, None])
         residuals.append(
             residual_force(transducer, stack_frame.output('displacement'), stack_frame.state('internal_voltage'))
         )

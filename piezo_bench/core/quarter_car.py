@@ -20,14 +20,16 @@ from numpy.typing import NDArray
 from .linear import FohSystem
 from .params import HysteresisParams, QuarterCarParams, TransducerParams
 from .stepping import CoupledModel, StepSimulator
-from .transducer import stack_energy_weights
+from .transducer import build_force_driven_model, stack_energy_weights
 
 __all__ = [
     'PlantFrame',
     'QuarterCarPlant',
     'StackLaw',
+    'StrutLaw',
     'build_rigid_plant_model',
     'build_road_model',
+    'build_strut_driven_model',
     'residual_force',
     'rigid_stack_transfer',
 ]
@@ -137,6 +139,33 @@ class StackLaw:
         return cls(stack.mass_kg, stack.damping_n_s_per_m, stack.open_circuit_stiffness_n_per_m)
 
 
+@dataclass(frozen=True)
+class StrutLaw:
+    """The strut's side of the stack's mechanical port (announced by the quarter car).
+
+    Spring ``k2`` and damper ``b2`` in series with the stack: the strut force is
+    ``F = F_b - k2 x - b2 x'``, with the *blocked force* ``F_b = k2 (x1 - x2) + b2 (x1' - x2')``
+    (the force on a stack held at ``x = 0``) sent frame by frame. Fast changes of the
+    stack's stroke (an inductor ring, a bridge closing) reach ``F`` at once through
+    ``b2 x'``; only the masses, which move slowly, see them a frame late.
+    """
+
+    stiffness_n_per_m: float
+    damping_n_s_per_m: float
+
+    @classmethod
+    def of(cls, car: QuarterCarParams) -> StrutLaw:
+        return cls(car.spring_stiffness_n_per_m, car.strut_damping_n_s_per_m)
+
+
+def build_strut_driven_model(stack: TransducerParams, conductance_s: float, strut: StrutLaw) -> CoupledModel:
+    """The stack in the strut, driven by the strut's blocked force ``F_b`` [N] (its known input).
+
+    States ``[x, x', v_t]``; output ``force`` is the strut force on the stack (eq. 19).
+    """
+    return build_force_driven_model(stack, conductance_s, strut.stiffness_n_per_m, strut.damping_n_s_per_m)
+
+
 def residual_force(stack: TransducerParams, displacement: FloatArray, internal_voltage: FloatArray) -> FloatArray:
     """``f_r = T v_t - (T^2 / C) x``: the stack's force beyond its open-circuit law [N]."""
     t, c = stack.coupling_n_per_v, stack.capacitance_f
@@ -166,7 +195,10 @@ def build_strut_plant_model(car: QuarterCarParams, law: StackLaw) -> CoupledMode
         system=system,
         state_names=(*_CAR_STATES, *_STACK_STATES),
         known_names=('road_height', 'residual_force'),
-        output_rows={'force': np.concatenate([strut, np.zeros(nz - ns)])},
+        output_rows={
+            'force': np.concatenate([strut, np.zeros(nz - ns)]),
+            'blocked_force': np.concatenate([strut[:4], np.zeros(nz - 4)]),  # F with x = x' = 0
+        },
         energy_weights=(),
         charge_row=np.zeros(nz),
         initial_state_map=init,
@@ -208,19 +240,26 @@ def build_rigid_plant_model(car: QuarterCarParams) -> CoupledModel:
 
 @dataclass
 class PlantFrame:
-    """Samples of the quarter-car plant: strut force [N] and the car's displacements [m]."""
+    """Samples of the quarter-car plant: strut force and blocked force [N], the car's displacements [m].
+
+    ``blocked_force`` is `StrutLaw`'s ``F_b`` (``force`` with the stack's stroke at zero);
+    without a `StackLaw` the plant has no stack stroke and it equals ``force``.
+    """
 
     force: FloatArray
+    blocked_force: FloatArray
     unsprung_displacement: FloatArray
     sprung_displacement: FloatArray
 
 
 class QuarterCarPlant:
-    """The quarter car for a split bench: road and the stack's residual force in, strut force out.
+    """The quarter car for a split bench: road and the stack's residual force in, the strut's
+    blocked force (and its own strut force) out.
 
     With a `StackLaw` the stack is carried as that linear element and only its residual
-    force comes from the transducer (in the node bench one frame late: it is slow, and it
-    reaches the strut force only through ``k2 / k`` ~ 2e-4). Without one the stack is rigid.
+    force comes from the transducer (in the node bench frames late: only the masses see it,
+    and they move slowly); the stack itself is driven by ``blocked_force`` through the strut
+    (`build_strut_driven_model`). Without one the stack is rigid.
     """
 
     def __init__(self, car: QuarterCarParams, sample_period_s: float, law: StackLaw | None = None) -> None:
@@ -235,8 +274,10 @@ class QuarterCarPlant:
         rigid_or_unset = self.law is None or residual_force_n is None
         second = np.zeros_like(road) if rigid_or_unset else np.asarray(residual_force_n, dtype=np.float64)
         frame = self._sim.advance(np.column_stack([road, second]))
+        force = frame.output('force')
         return PlantFrame(
-            force=frame.output('force'),
+            force=force,
+            blocked_force=force if self.law is None else frame.output('blocked_force'),
             unsprung_displacement=frame.state('unsprung_displacement'),
             sprung_displacement=frame.state('sprung_displacement'),
         )

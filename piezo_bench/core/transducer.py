@@ -51,14 +51,22 @@ def stack_energy_weights(
     )
 
 
-def build_force_driven_model(params: TransducerParams, conductance_s: float) -> CoupledModel:
+def build_force_driven_model(
+    params: TransducerParams,
+    conductance_s: float,
+    source_stiffness_n_per_m: float = 0.0,
+    source_damping_n_s_per_m: float = 0.0,
+) -> CoupledModel:
     """The stack loaded by a prescribed force (the UTM), leads closed by ``i_p = G v_p``.
 
-    States ``[x, x', v_t]``; known input: the force ``F`` [N].
+    States ``[x, x', v_t]``; known input: the force ``F`` [N]. With a source stiffness
+    ``k_s`` and damping ``b_s`` the input is instead a source's *blocked force* ``F_b`` (the
+    force it would exert on a stack held at ``x = 0``), and the force on the stack is
+    ``F = F_b - k_s x - b_s x'``: a strut in series with the stack (`build_strut_driven_model`).
     """
     m = params.mass_kg
-    b = params.damping_n_s_per_m
-    k = params.stiffness_n_per_m
+    b = params.damping_n_s_per_m + source_damping_n_s_per_m
+    k = params.stiffness_n_per_m + source_stiffness_n_per_m
     c = params.capacitance_f
     t = params.coupling_n_per_v
     g = conductance_s
@@ -72,7 +80,7 @@ def build_force_driven_model(params: TransducerParams, conductance_s: float) -> 
     b_in = np.array([[0.0, 0.0], [1.0 / m, 0.0], [0.0, g / c]])
     system = FohSystem(a=a, b=b_in, b_rate=np.zeros((3, 2)))
     nz = system.n_augmented  # [x, x', v_t, F, v_h, dF, dv_h]
-    force = _unit(nz, 3)
+    force = _unit(nz, 3) - source_stiffness_n_per_m * _unit(nz, 0) - source_damping_n_s_per_m * _unit(nz, 1)
     velocity = _unit(nz, 1)
     voltage = _unit(nz, 2) - _unit(nz, 4)
     return CoupledModel(

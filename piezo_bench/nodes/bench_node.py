@@ -17,10 +17,10 @@ from diagnostic_msgs.msg import KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from ..contract import TOPICS
-from ..frames import CREDIT_WINDOW_FRAMES, Frame, decode_cdr, encode_cdr
+from ..frames import CREDIT_WINDOW_FRAMES, Frame, decode_cdr, encode_cdr, encode_into
 from .parameters import declare_parameter
 from .polling import PolledSubscriptions
 from .qos import frame_qos, topic_qos
@@ -73,6 +73,14 @@ class BenchNode(Node):
     def frame_publisher(self, topic: str) -> Any:
         _require_frame_topic(topic)
         return self.create_publisher(Float64MultiArray, topic, frame_qos(self.window))
+
+    def latch_law(self, topic: str, **values: float) -> Any:
+        """Announce a port law (``/stack/law``, ``/strut/law``) on its latched topic: a frame of one
+        sample per channel, kept for every reader that matches later. Returns the publisher."""
+        publisher = self.create_publisher(Float64MultiArray, topic, topic_qos(topic))
+        law = Frame.of(0, 0.0, 0.0, **{name: [value] for name, value in values.items()})
+        publisher.publish(encode_into(Float64MultiArray(), law, MultiArrayDimension))
+        return publisher
 
     # credits (sinks only) ----------------------------------------------------------------
     def enable_credits(self) -> None:

@@ -1,11 +1,18 @@
-"""quarter_car: the car on the road; road and stack motion in, strut force out.
+"""quarter_car: the car on the road; road and stack motion in, the strut's blocked force out.
 
-The car carries the stack as the mechanical port law the transducer announces on
-``/stack/law`` (mass, damping, open-circuit stiffness), and frame ``k`` of the force uses
-the stack's residual force ``T v_t - (T^2/C) x`` of frame ``k - residual_lag_frames``: it is
-slow, and it reaches the strut force only through ``k2 / k`` ~ 2e-4. The default lag of two
-frames lets this node compute frame ``k + 1`` while the transducer works on frame ``k``; it
-changes the run's figures by a few 1e-6 against one frame (see ``simulate_road_split``).
+The stack and the car meet at the strut as two halves of one mechanical port. The car
+announces its half on ``/strut/law`` (the strut's spring ``k2`` and damper ``b2``, in series
+with the stack) and sends, frame by frame, the strut's *blocked force*
+``F_b = k2 (x1 - x2) + b2 (x1' - x2')`` on ``/strut/drive``: what the strut would push on a
+stack held at ``x = 0``. The transducer closes ``F = F_b - k2 x - b2 x'`` inside its own step,
+so a fast change of the stack's stroke (an inductor ring, a bridge closing) reaches the strut
+force, and the switching detector that watches it, at once.
+
+The car in turn carries the stack as the mechanical port law the transducer announces on
+``/stack/law`` (mass, damping, open-circuit stiffness), and frame ``k`` uses the stack's
+residual force ``T v_t - (T^2/C) x`` of frame ``k - residual_lag_frames``: only the masses
+see it late, and they move slowly. The default lag of two frames lets this node compute
+frame ``k + 1`` while the transducer works on frame ``k`` (see ``simulate_road_split``).
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ from typing import Any
 import numpy as np
 from std_msgs.msg import Float64MultiArray
 
-from ..core import QuarterCarParams, QuarterCarPlant, StackLaw, warm_up_kernels
+from ..core import QuarterCarParams, QuarterCarPlant, StackLaw, StrutLaw, warm_up_kernels
 from ..frames import Frame, decode
 from .bench_node import BenchNode
 from .lifecycle import run_node
@@ -38,7 +45,11 @@ class QuarterCarNode(BenchNode):
         self._road: dict[int, Frame] = {}
         self._motion: dict[int, Frame] = {}
         self._next = 0
-        self.force_pub = self.frame_publisher('/stack/force')
+        self.drive_pub = self.frame_publisher('/strut/drive')
+        strut = StrutLaw.of(self.params)
+        self._strut_pub = self.latch_law(
+            '/strut/law', stiffness_n_per_m=strut.stiffness_n_per_m, damping_n_s_per_m=strut.damping_n_s_per_m
+        )
         self.state_pub = self.frame_publisher('/car/state')
         # the road is taken when a motion frame comes (the source runs ahead), not on its own
         self.subscribe_frames('/road/height', self._on_road, polled=True)
@@ -81,7 +92,7 @@ class QuarterCarNode(BenchNode):
                 np.zeros(n) if k < self.lag else _fit(self._motion.pop(k - self.lag).channel('residual_force_N'), n)
             )
             out = self.plant.advance(road.channel('road_height_m'), residual)
-            self.publish_frame(self.force_pub, Frame.of(k, road.t0_s, road.period_s, force_N=out.force))
+            self.publish_frame(self.drive_pub, Frame.of(k, road.t0_s, road.period_s, blocked_force_N=out.blocked_force))
             if self.publish_state:
                 self.publish_frame(
                     self.state_pub,

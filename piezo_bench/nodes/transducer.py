@@ -1,5 +1,11 @@
 """transducer: the PE two-port. Force in; displacement/velocity and voltage out.
 
+What drives the stack (``driven_by``): ``force``, the force on it (``/stack/force``: the
+UTM, or a player); or ``strut``, the quarter car's strut (its announced ``/strut/law``,
+spring and damper in series with the stack, and the strut's blocked force on
+``/strut/drive``), when the node closes the strut force ``F = F_b - k2 x - b2 x'`` inside its
+step and publishes it on ``/stack/force``.
+
 The electrical port is closed inside every step with the harvester's announced circuit law
 (``/load/law``: the resistor's ``i_p = v_p / R``, or an interface circuit of MODEL.md
 section 8 with its parameters, whose diodes and rings switch at their exact instants inside
@@ -17,7 +23,7 @@ import os
 from typing import Any
 
 import numpy as np
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64MultiArray, String
 
 from ..contract import parse_law, split_law
 from ..core import (
@@ -25,24 +31,28 @@ from ..core import (
     ParameterError,
     StackLaw,
     StepSimulator,
+    StrutLaw,
     TransducerParams,
     build_force_driven_model,
+    build_strut_driven_model,
     warm_up_kernels,
 )
 from ..core.circuits import CircuitFrame, CircuitSimulator, build_circuit_model
 from ..core.harvester import port_current_scale
 from ..core.params import CircuitParams, LoadParams
 from ..core.quarter_car import residual_force
-from ..frames import Frame, encode_into
+from ..frames import Frame, decode
 from .bench_node import BenchNode
 from .lifecycle import run_node
-from .parameters import declare_dataclass
+from .parameters import NodeStartupError, declare_dataclass
 from .qos import topic_qos
 
 __all__ = ['TransducerNode', 'main']
 
 #: Relative disagreement between the harvester's current and G v_p that stops the run.
 CURRENT_TOLERANCE = 1e-9
+#: What can drive the stack, and the frame topic and channel each comes on.
+DRIVES = {'force': ('/stack/force', 'force_N'), 'strut': ('/strut/drive', 'blocked_force_N')}
 
 
 class TransducerNode(BenchNode):
@@ -56,9 +66,17 @@ class TransducerNode(BenchNode):
         self.check_load_current = bool(
             self._declare('check_load_current', True, "check the harvester's current against G v_p every frame")
         )
+        self.driven_by = str(
+            self._declare('driven_by', 'force', "'force': /stack/force drives the stack; 'strut': the car's strut")
+        )
+        if self.driven_by not in DRIVES:
+            raise NodeStartupError(f'parameter driven_by must be force or strut, got {self.driven_by!r}')
         self.sim: StepSimulator | CircuitSimulator | None = None
         self.law: dict[str, object] | None = None
+        self.circuit: CircuitParams | None = None
+        self.strut: StrutLaw | None = None
         self.circuit_pub: Any = None
+        self.force_pub: Any = None  # the strut force, when the strut drives the stack
         self._force: dict[int, Frame] = {}
         # the current the load's law gives for each voltage frame sent, and the scale of its
         # rounding (`port_current_scale`: a conducting bridge's current is a small difference)
@@ -68,26 +86,36 @@ class TransducerNode(BenchNode):
         self.voltage_pub = self.frame_publisher('/stack/voltage')
         self.energy_pub = self.frame_publisher('/stack/energy')
         law = StackLaw.of(self.params)
-        self._law_pub = self.create_publisher(Float64MultiArray, '/stack/law', topic_qos('/stack/law'))
-        self._law_pub.publish(
-            encode_into(
-                Float64MultiArray(),
-                Frame.of(
-                    0,
-                    0.0,
-                    0.0,
-                    mass_kg=[law.mass_kg],
-                    damping_n_s_per_m=[law.damping_n_s_per_m],
-                    stiffness_n_per_m=[law.stiffness_n_per_m],
-                ),
-                MultiArrayDimension,
-            )
+        self._law_pub = self.latch_law(
+            '/stack/law',
+            mass_kg=law.mass_kg,
+            damping_n_s_per_m=law.damping_n_s_per_m,
+            stiffness_n_per_m=law.stiffness_n_per_m,
         )
         self.create_subscription(String, '/load/law', self._on_law, topic_qos('/load/law'))
-        self.subscribe_frames('/stack/force', self._on_force)
+        if self.driven_by == 'strut':
+            self.force_pub = self.frame_publisher('/stack/force')
+        # read in either drive: a car's strut law reaching a force-driven stack is a set-up error
+        self.create_subscription(Float64MultiArray, '/strut/law', self._on_strut, topic_qos('/strut/law'))
+        self.subscribe_frames(DRIVES[self.driven_by][0], self._on_force)
         if self.check_load_current:
             self.subscribe_frames('/load/current', self._on_current, polled=True)  # a check: nothing waits on it
         warm_up_kernels()  # loading the kernels belongs to start-up, not to the first frame
+
+    def _on_strut(self, msg: Float64MultiArray) -> None:
+        if self.driven_by != 'strut':
+            self.fail(
+                'a quarter car announces its strut on /strut/law, but this transducer is driven_by:=force '
+                '(/stack/force): start it with -p driven_by:=strut, as config/road.yaml does'
+            )
+        law = decode(msg)
+        announced = StrutLaw(float(law.channel('stiffness_n_per_m')[0]), float(law.channel('damping_n_s_per_m')[0]))
+        if self.strut is not None:
+            if announced != self.strut:
+                self.fail(f'the strut changed its port law mid-run ({self.strut} -> {announced})')
+            return
+        self.strut = announced
+        self._build()
 
     def _on_law(self, msg: String) -> None:
         try:
@@ -105,14 +133,28 @@ class TransducerNode(BenchNode):
                 )
             return
         self.law = law
+        self.circuit = circuit
+        self._build()
+
+    def _build(self) -> None:
+        """The stack's step, once the laws of both its ports are known."""
+        if self.law is None or (self.driven_by == 'strut' and self.strut is None):
+            return
+        circuit, strut = self.circuit, self.strut
+        assert circuit is not None  # set with the law
         h = 1.0 / self.sample_rate_hz
+
+        def stack(g: float) -> Any:
+            if strut is None:
+                return build_force_driven_model(self.params, g)
+            return build_strut_driven_model(self.params, g, strut)
+
         try:
             if circuit.is_resistive:
                 g = LoadParams(circuit.resistance_ohm).conductance_s
-                self.sim = StepSimulator(build_force_driven_model(self.params, g), h, self.substeps)
+                self.sim = StepSimulator(stack(g), h, self.substeps)
             else:
-                model = build_circuit_model(build_force_driven_model(self.params, 0.0), circuit)
-                self.sim = CircuitSimulator(model, h, self.substeps)
+                self.sim = CircuitSimulator(build_circuit_model(stack(0.0), circuit), h, self.substeps)
                 self.circuit_pub = self.frame_publisher('/stack/circuit')
         except ParameterError as exc:
             self.fail(f'load law rejected: {exc}')
@@ -131,12 +173,14 @@ class TransducerNode(BenchNode):
             force_frame = self._force.pop(k)
             if abs(force_frame.period_s * self.sample_rate_hz - 1.0) > 1e-9:
                 self.fail(f'force frame {k} has period {force_frame.period_s} s, expected {1 / self.sample_rate_hz}')
-            force = force_frame.channel('force_N')
-            out = self.sim.advance(force[:, None])
+            out = self.sim.advance(force_frame.channel(DRIVES[self.driven_by][1])[:, None])
+            force = out.output('force')  # the strut's, or the driving force again
             velocity = out.output('velocity')
             voltage = out.output('voltage')
             t0, h = force_frame.t0_s, force_frame.period_s
             displacement = out.output('displacement')
+            if self.force_pub is not None:
+                self.publish_frame(self.force_pub, Frame.of(k, t0, h, force_N=force))
             self.publish_frame(
                 self.motion_pub,
                 Frame.of(
@@ -192,8 +236,8 @@ class TransducerNode(BenchNode):
                         out.circuit.params, out.modes, voltage, out.storage_voltage, out.inductor_current
                     )
                 else:  # the resistor
-                    assert self.law is not None  # the model was built with it
-                    current = LoadParams(float(self.law['resistance_ohm'])).conductance_s * voltage  # type: ignore[arg-type]
+                    assert self.circuit is not None  # the model was built with it
+                    current = LoadParams(self.circuit.resistance_ohm).conductance_s * voltage
                     scale = float(np.max(np.abs(current), initial=0.0))
                 assert current is not None
                 self._law_current[k] = (current, scale)
