@@ -231,8 +231,10 @@ _TOPIC_LIST = (
         '/stack/circuit',
         _MULTI,
         'frame',
-        "the interface circuit's state as the stack's step closed it: port current, mode, i_L, V_s, "
-        'and the exact energy of each step into the DC load, the diodes and the switch',
+        "the interface circuit's state as the stack's step closed it: port current, mode (0 off, 1 / 2 "
+        'the bridge conducting with v_p > 0 / < 0, 3 / 4 the ring, 5-8 the parallel ring with the bridge '
+        'conducting: core.circuits.MODE_NAMES), i_L, V_s, and the exact energy of each step into the DC load, '
+        'the diodes and the switch',
         ('transducer',),
         ('harvester', 'recorder'),
         (

@@ -170,6 +170,36 @@ def test_energy_balances_close_on_the_roads_that_strain_them(road: RoadParams, c
     assert result.report.energy_balance.relative_residual < 1e-4
 
 
+def test_the_bridge_conducts_beside_a_parallel_ring_past_its_clamp() -> None:
+    """MODEL.md 8: the bridge conducts while ``abs(v_p) >= V_s + 2 V_D``, during a ring too.
+
+    Road E at 100 km/h moves ``v_p`` past the clamp within a ring's 1.3 ms; the ring then goes on
+    with the bridge conducting beside it (modes 5-8), ``v_p`` held at the clamp, and ends into the
+    bridge still conducting. Every sample of a ring alone is within the clamp, every sample of a
+    ring with the bridge at it, the diodes only take energy, and the harvester's port law gives
+    the model's current in both.
+    """
+    circuit = CircuitParams(circuit='sshi_parallel', dc_load='battery', battery_v=1.0)
+    result = simulate_road(RoadParams(road_class='E', speed_m_per_s=100 / 3.6), duration_s=5.0, circuit=circuit)
+    s = result.signals
+    mode, v = s['circuit_mode'].astype(np.int64), s['voltage']
+    clamp = circuit.battery_v + 2.0 * circuit.diode_drop_v
+    beside = np.isin(mode, (5, 6, 7, 8))
+    assert np.count_nonzero(beside) > 20
+    alone = np.isin(mode, (3, 4))
+    assert np.all(np.abs(v[alone]) <= clamp + 1e-6)
+    positive = np.isin(mode, (5, 7))
+    assert np.all(v[positive] >= clamp - 1e-6)
+    assert np.all(v[beside & ~positive] <= -clamp + 1e-6)
+    law = port_current(circuit, s['circuit_mode'], v, s['storage_voltage'], s['inductor_current'])
+    scale = port_current_scale(circuit, s['circuit_mode'], v, s['storage_voltage'], s['inductor_current'])
+    assert np.max(np.abs(law - s['current'])) <= 1e-9 * scale
+    assert np.min(s['step_diodes_J']) > -1e-12  # no diode gives energy back (not even past the event count)
+    assert result.report.energy_balance.relative_residual < 1e-4
+    assert result.circuit is not None
+    assert result.circuit['energy_balance']['relative_residual'] < 1e-9  # type: ignore[index]
+
+
 def test_the_sensor_nodes_wakes_and_quiescent_draw_are_the_energy_it_took() -> None:
     circuit = CircuitParams(circuit='sshi_series', dc_load='sensor')
     result = simulate_utm(SineExcitation(1000.0, 2.0), 20.0, circuit=circuit)

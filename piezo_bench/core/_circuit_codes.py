@@ -4,6 +4,8 @@ the compiled kernels read them alike). See `_kernels`' interface-circuits sectio
 __all__ = [
     'ACTION_BURST',
     'ACTION_DUMP',
+    'ACTION_DUMP_CONDUCTING_NEG',
+    'ACTION_DUMP_CONDUCTING_POS',
     'ACTION_NONE',
     'ACTION_TRANSFER',
     'CC_BATTERY',
@@ -23,6 +25,10 @@ ACTION_NONE = -1
 ACTION_TRANSFER = -2
 ACTION_BURST = -3
 ACTION_DUMP = -4  # a lossless discharge to v_p = 0 (SSHI with gamma = 0): the switch takes 1/2 L i^2
+# the parallel SSHI's ring ends with the bridge conducting beside it: as ACTION_DUMP, then the
+# bridge goes on conducting (mode 1 / 2) instead of blocking (mode 0)
+ACTION_DUMP_CONDUCTING_POS = -5
+ACTION_DUMP_CONDUCTING_NEG = -6
 #: ``circuit_constants`` layout (float64 array handed to the kernel).
 CC_INDUCTANCE, CC_EFFICIENCY, CC_STORAGE_F, CC_BURST_J, CC_BATTERY, CC_MIN_SWING, CC_KIND = range(7)
 #: ``CC_KIND`` values: how a switching instant starts a ring.

@@ -21,6 +21,8 @@ from numba import njit
 from ._circuit_codes import (
     ACTION_BURST,
     ACTION_DUMP,
+    ACTION_DUMP_CONDUCTING_NEG,
+    ACTION_DUMP_CONDUCTING_POS,
     ACTION_NONE,
     ACTION_TRANSFER,
     CC_BATTERY,
@@ -323,7 +325,9 @@ def _steps(
 # A mode's guards are rows over ``z``; a guard is crossed where its value becomes > 0, which
 # is located to ``H / 2^L`` by bisection on these binary steps, and the step restarts there
 # in the next mode. Guard actions: >= 0 the next mode; ACTION_TRANSFER (SECE: the inductor's
-# energy goes to storage, then mode 0); ACTION_BURST (the sensor node wakes).
+# energy goes to storage, then mode 0); ACTION_DUMP (a ring's end: the switch takes what is left
+# in the inductor, then mode 0, or 1 / 2 with the bridge conducting); ACTION_BURST (the sensor
+# node wakes).
 
 #: After the bridge closes (or the sensor drains the storage under it) the segments start at
 #: ``H / 2^REFINE_LEVEL`` and double every REFINE_SEGMENTS segments, up to the mode's own
@@ -335,10 +339,21 @@ def _steps(
 #: no time measurable on a class C road.
 REFINE_LEVEL = 14
 REFINE_SEGMENTS = 4
-#: Events one sub-step may hold before its guards are ignored for its rest: a diode at the
-#: edge of conduction whose current the hysteresis element's dead band holds at zero can
-#: otherwise switch on and off at every tick (seen on roads, a few sub-steps a minute).
+#: Events one sub-step may hold before its guards are ignored for its rest (until a ring ends,
+#: when the count starts anew): a diode at the edge of conduction whose current the hysteresis
+#: element's dead band holds at zero can otherwise switch on and off at every tick (seen on
+#: roads, a few sub-steps a minute). So can the bridge beside a parallel ring where the element
+#: blocks (all of the ring's current into the bridge): the element's voltage, linear in each
+#: segment, overshoots the bridge's edge by a fraction of a millivolt one way and then the
+#: other (at the ends of rings on rough roads into low batteries, a few percent of them). Past
+#: the count a ring's end is still watched, and beside a parallel ring the bridge's blocking
+#: too, though only a millivolt inside its clamp (guard slot PAST_COUNT_BLOCK_GUARD of modes
+#: 5-8, ``circuits.HELD_BRIDGE_TOLERANCE_V``) in place of its own edge (the slot before it):
+#: it never carries more than that over ``2 R_on`` backwards, and it cannot start again.
 MAX_EVENTS_PER_SUBSTEP = 64
+PAST_COUNT_BLOCK_GUARD = 2
+#: The actions that end a ring.
+RING_ENDS = (ACTION_DUMP, ACTION_TRANSFER, ACTION_DUMP_CONDUCTING_POS, ACTION_DUMP_CONDUCTING_NEG)
 
 
 @njit(cache=True, inline='always')
@@ -383,10 +398,11 @@ def _dot3(table: np.ndarray, i: int, j: int, z: np.ndarray) -> float:
 
 
 @njit(cache=True, inline='always')
-def _first_crossed(guards: np.ndarray, actions: np.ndarray, m: int, z: np.ndarray) -> int:
-    """Index of the first guard of mode ``m`` that is > 0 at ``z``, else -1."""
-    for g in range(guards.shape[1]):
-        if actions[m, g] != ACTION_NONE and _dot3(guards, m, g, z) > 0.0:
+def _first_crossed(guards: np.ndarray, actions: np.ndarray, m: int, z: np.ndarray, n_check: int, skip: int) -> int:
+    """Index of the first of the first ``n_check`` guards of mode ``m``, ``skip`` passed over, that
+    is > 0 at ``z``, else -1."""
+    for g in range(n_check):
+        if g != skip and actions[m, g] != ACTION_NONE and _dot3(guards, m, g, z) > 0.0:
             return g
     return -1
 
@@ -489,10 +505,14 @@ def _apply_action(
     """Apply a guard's action at the event instant; return the next mode."""
     if action >= 0:
         return action
-    if action == ACTION_DUMP:
+    if action in (ACTION_DUMP, ACTION_DUMP_CONDUCTING_POS, ACTION_DUMP_CONDUCTING_NEG):
         acc[5] += 0.5 * constants[CC_INDUCTANCE] * z[i_l] * z[i_l]
         z[i_l] = 0.0
         e[i_l] = 0.0
+        if action == ACTION_DUMP_CONDUCTING_POS:
+            return 1
+        if action == ACTION_DUMP_CONDUCTING_NEG:
+            return 2
         return 0
     if action == ACTION_TRANSFER:  # SECE: 1/2 L i^2 into storage at eta_c, the rest lost in the converter
         e_l = 0.5 * constants[CC_INDUCTANCE] * z[i_l] * z[i_l]
@@ -553,6 +573,8 @@ def _crossed(
     kinks: np.ndarray,
     g_scratch: np.ndarray,
     ztmp: np.ndarray,
+    n_check: int,
+    skip: int,
 ) -> bool:
     """Is a guard of mode ``m`` crossed at the end ``zb`` of a walk, with ``v_h`` solved for it?
 
@@ -564,7 +586,7 @@ def _crossed(
     ``rows``: the ``v_p`` and ``V_s + 2 V_D`` rows (see `_preferred_vh`).
     """
     if hyst[0] == 0.0:
-        return _first_crossed(guards, actions, m, zb) >= 0
+        return _first_crossed(guards, actions, m, zb, n_check, skip) >= 0
     vh, qp, dv_walk, walked_s, q, qe = hyst[1], hyst[2], hyst[3], hyst[4], hyst[5], hyst[6]
     slope = qe / walked_s
     pref = _preferred_vh(hyst, rows, m, zb, vh)
@@ -574,7 +596,7 @@ def _crossed(
     shift = (v1 - vh) / walked_s - dv_walk
     for a in range(zb.size):
         ztmp[a] = zb[a] + shift * eb[a]
-    return _first_crossed(guards, actions, m, ztmp) >= 0
+    return _first_crossed(guards, actions, m, ztmp, n_check, skip) >= 0
 
 
 @njit(cache=True)
@@ -697,6 +719,7 @@ def _circuit_steps(
         rows[0, c] = voltage_row[c]
         rows[1, c] = clamp_row[c]
     tick_s = sub_s / total_ticks
+    n_guards = actions.shape[1]
     for m in range(actions.shape[0]):
         guarded[m] = False
         for g in range(actions.shape[1]):
@@ -756,7 +779,16 @@ def _circuit_steps(
                 j = levels - max(scan_level[mode], refine // REFINE_SEGMENTS)  # refine: segments left
                 refine = max(refine - 1, 0)
                 seg_end = min(((tick >> j) + 1) << j, total_ticks)
-                check = guarded[mode] and n_events < MAX_EVENTS_PER_SUBSTEP
+                # past MAX_EVENTS_PER_SUBSTEP: a ring's end (guard 0 of a ring mode), and beside a
+                # parallel ring the bridge's blocking a millivolt inside its clamp
+                n_check = n_guards
+                skip = -1
+                if n_events >= MAX_EVENTS_PER_SUBSTEP:
+                    n_check = 1 if mode >= 3 else 0
+                    if mode >= 5:
+                        n_check = PAST_COUNT_BLOCK_GUARD + 1
+                        skip = PAST_COUNT_BLOCK_GUARD - 1
+                check = guarded[mode] and n_check > 0
                 aligned = (tick & ((np.int64(1) << j) - 1)) == 0 and seg_end - tick == np.int64(1) << j
                 z[i_vh] = vh
                 whole = False  # the tabled block taken whole, nothing crossed in it
@@ -777,7 +809,7 @@ def _circuit_steps(
                     for a in range(nz):
                         zb[a] += dv * phi[mode, seg_level, a, i_dvh]
                     z[i_dvh] = dv
-                    whole = not check or _first_crossed(guards, actions, mode, zb) < 0
+                    whole = not check or _first_crossed(guards, actions, mode, zb, n_check, skip) < 0
                 if whole:
                     _fill(acc, 0.0)
                     _accumulate(
@@ -826,7 +858,7 @@ def _circuit_steps(
                                     hyst[6] = acc[nf + 1] + _dot3(charge, mode, step, e)
                                     if _crossed(
                                         guards, actions, mode, zb, eb, hyst, rows, play_state, thresholds, slopes,
-                                        kinks, g_scratch, ztmp,
+                                        kinks, g_scratch, ztmp, n_check, skip,
                                     ):  # fmt: skip
                                         continue  # the crossing is in this block: try its first half
                                 _accumulate(
@@ -870,16 +902,21 @@ def _circuit_steps(
                     vh = vh_next
                 else:
                     qp += acc[nf]
-                if not whole and (reached < seg_end or (check and _first_crossed(guards, actions, mode, z) >= 0)):
-                    g = _first_crossed(guards, actions, mode, z)
+                if not whole and (
+                    reached < seg_end or (check and _first_crossed(guards, actions, mode, z, n_check, skip) >= 0)
+                ):
+                    g = _first_crossed(guards, actions, mode, z, n_check, skip)
                     if g >= 0:
                         action = actions[mode, g]
                         nxt = _apply_action(action, z, e, acc, constants, i_l, i_vs, nf)
+                        if action in RING_ENDS:
+                            n_events = -1  # a ring's end: what chattered in it is over, count anew
                         if nxt >= 0:
                             mode = nxt
-                        if has_hysteresis and (mode in (1, 2) or action == ACTION_BURST):
-                            # the bridge has just closed onto the storage, or the storage has just
-                            # dropped under it: a fast transient; solve v_h in fine segments first
+                        if has_hysteresis and (mode in (1, 2) or mode >= 5 or action == ACTION_BURST):
+                            # the bridge has just closed onto the storage (alone, or beside a
+                            # parallel ring: modes 5-8), or the storage has just dropped under it:
+                            # a fast transient; solve v_h in fine segments first
                             refine = (REFINE_LEVEL + 1) * REFINE_SEGMENTS - 1
                     n_events += 1
                     acc[nf + 3] += 1.0

@@ -36,6 +36,8 @@ from numpy.typing import NDArray
 from ._circuit_codes import (
     ACTION_BURST,
     ACTION_DUMP,
+    ACTION_DUMP_CONDUCTING_NEG,
+    ACTION_DUMP_CONDUCTING_POS,
     ACTION_NONE,
     ACTION_TRANSFER,
     CC_BATTERY,
@@ -77,6 +79,9 @@ CIRCUIT_FLOWS: tuple[str, ...] = ('mechanical_net', 'electrical', 'damping', 'dc
 LEVELS = 24
 #: How far past its threshold a diode's voltage must go to start or stop conducting [V].
 DIODE_TOLERANCE_V = 1e-9
+#: How far inside its clamp ``v_p`` must go for the bridge beside a parallel ring to block once
+#: a sub-step has had its count of events (the kernels' MAX_EVENTS_PER_SUBSTEP) [V].
+HELD_BRIDGE_TOLERANCE_V = 1e-3
 #: The hysteresis voltage is solved once per block, linear in between; blocks are shorter
 #: where charge moves fast: a ring in RING_BLOCKS blocks per period, a conducting bridge in
 #: H / 2^COND_LEVEL. Measured, 60 s class C road and 10 s UTM sine 1 kN 2 Hz: the stack's
@@ -100,8 +105,22 @@ _KINDS = {
     'sece': KIND_SECE,
 }
 #: Modes: 0 off (leads open or bridge blocking), 1 / 2 bridge conducting with v_p > 0 / < 0,
-#: 3 / 4 the inductor ring started with v_p > 0 / < 0.
-MODE_NAMES: tuple[str, ...] = ('off', 'conducting+', 'conducting-', 'ring+', 'ring-')
+#: 3 / 4 the inductor ring started with v_p > 0 / < 0; the parallel SSHI's ring with the bridge
+#: conducting beside it (the road pushed ``abs(v_p)`` past the clamp during the ring): 5 / 6
+#: ring 3 with the bridge conducting with v_p > 0 / < 0, 7 / 8 ring 4 likewise.
+MODE_NAMES: tuple[str, ...] = (
+    'off',
+    'conducting+',
+    'conducting-',
+    'ring+',
+    'ring-',
+    'ring+ conducting+',
+    'ring+ conducting-',
+    'ring- conducting+',
+    'ring- conducting-',
+)
+#: The parallel SSHI's ring modes with the bridge conducting: (ring mode, bridge mode) of each.
+RING_CONDUCTING: dict[int, tuple[int, int]] = {5: (3, 1), 6: (3, 2), 7: (4, 1), 8: (4, 2)}
 
 
 def inversion_resistance_ohm(gamma: float, inductance_h: float, capacitance_f: float) -> float:
@@ -210,6 +229,12 @@ def build_circuit_model(plant: CoupledModel, params: CircuitParams) -> CircuitMo
         ]
     else:  # across the stack (SSHI parallel, SECE; never entered by the bridge)
         modes += [(i_ring, zero, v - r_inv * i_ring), (i_ring, zero, v - r_inv * i_ring)]
+    if kind == KIND_SSHI_PARALLEL:  # the ring with the bridge beside it conducting too
+        bridge = {1: conduct_pos, 2: -conduct_neg}  # the current into storage
+        for _, bridge_mode in RING_CONDUCTING.values():
+            rect = bridge[bridge_mode]
+            port = conduct_pos if bridge_mode == 1 else conduct_neg
+            modes.append((i_ring + port, rect, v - r_inv * i_ring))
     if params.dc_load == 'resistor':
         drain = unit(i_vs) / params.dc_load_ohm
     elif params.dc_load == 'sensor':
@@ -232,19 +257,19 @@ def build_circuit_model(plant: CoupledModel, params: CircuitParams) -> CircuitMo
             dc = np.outer(unit(i_vs), unit(i_vs)) / params.dc_load_ohm
         else:
             dc = params.sensor_quiescent_a * sym(unit(i_vs), unit(i_one))
-        conducting = m in (1, 2) or (kind == KIND_SSHI_SERIES and m in (3, 4))
+        conducting = m in (1, 2) or m in RING_CONDUCTING or (kind == KIND_SSHI_SERIES and m in (3, 4))
         diodes = (
             2.0 * params.diode_drop_v * sym(unit(i_one), rect) + 2.0 * r_on * np.outer(rect, rect)
             if conducting
             else 0 * dc
         )
-        switch = r_inv * np.outer(i_ring, i_ring) if m in (3, 4) else 0 * dc
+        switch = r_inv * np.outer(i_ring, i_ring) if m >= 3 else 0 * dc
         weights.append((mech, sym(v, current), damping, dc, diodes, switch))
         charges.append(current)
         currents.append(current)
         rectified.append(rect)
     # guards (crossed where > 0) and what crossing them does
-    n_guards = 3
+    n_guards = 4
     guards = np.zeros((len(modes), n_guards, nz))
     actions = np.full((len(modes), n_guards), ACTION_NONE, dtype=np.int64)
 
@@ -268,10 +293,20 @@ def build_circuit_model(plant: CoupledModel, params: CircuitParams) -> CircuitMo
     else:  # the ring's current is back at zero (half a period); the switch opens
         guard(3, 0, -i_ring, ACTION_DUMP)
         guard(4, 0, i_ring, ACTION_DUMP)
+    if kind == KIND_SSHI_PARALLEL:
+        # the bridge beside the ring conducts while abs(v_p) >= V_s + 2 V_D, as it does without it
+        ends = {1: ACTION_DUMP_CONDUCTING_POS, 2: ACTION_DUMP_CONDUCTING_NEG}
+        for both, (ring_mode, bridge_mode) in RING_CONDUCTING.items():
+            starts = (v - clamp - tol) if bridge_mode == 1 else (-v - clamp - tol)
+            guard(ring_mode, bridge_mode, starts, both)
+            guard(both, 0, -i_ring if ring_mode == 3 else i_ring, ends[bridge_mode])  # the ring ends
+            guard(both, 1, guards[bridge_mode, 0], ring_mode)  # the bridge blocks again
+            wider = guards[bridge_mode, 0] - (HELD_BRIDGE_TOLERANCE_V - DIODE_TOLERANCE_V) * unit(i_one)
+            guard(both, 2, wider, ring_mode)  # ... past the count of events (see the kernels)
     if params.dc_load == 'sensor':
         wake = unit(i_vs) - params.sensor_on_v * unit(i_one)
         for m in range(len(modes)):
-            guard(m, 2, wake, ACTION_BURST)
+            guard(m, 3, wake, ACTION_BURST)
     constants = np.zeros(7)
     constants[CC_INDUCTANCE] = ind
     constants[CC_EFFICIENCY] = params.conversion_efficiency if kind == KIND_SECE else 0.0
@@ -450,7 +485,8 @@ class CircuitSimulator:
             )
             raise ParameterError(msg)
         cond_level = COND_LEVEL if hysteresis else 0
-        self._scan = np.array([0, cond_level, cond_level, ring_level, ring_level], dtype=np.int64)
+        beside = [max(ring_level, cond_level)] * (len(model.systems) - 5)  # the parallel ring's modes 5-8
+        self._scan = np.array([0, cond_level, cond_level, ring_level, ring_level, *beside], dtype=np.int64)
         outputs = model.outputs
         hyst = outputs.hysteresis
         self._thresholds = np.array(hyst.thresholds_v, dtype=np.float64)

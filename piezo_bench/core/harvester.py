@@ -80,17 +80,21 @@ def port_current(
     """The circuit's port law at sample instants: ``i_p`` from its mode and state (MODEL.md 8).
 
     Mode 0: blocked (0); 1 / 2: the bridge conducting, ``(v_p -+ (V_s + 2 V_D)) / (2 R_on)``;
-    3 / 4: the inductor ring, ``i_L``. This is what the harvester holds the transducer's
-    current to, frame by frame.
+    3 / 4: the inductor ring, ``i_L``; 5-8 (the parallel SSHI): both, the ring's ``i_L`` and the
+    bridge beside it conducting with ``v_p > 0`` (5, 7) or ``< 0`` (6, 8). This is what the
+    harvester holds the transducer's current to, frame by frame.
     """
     m = np.asarray(mode).astype(np.int64)
     v = np.asarray(voltage, dtype=np.float64)
     clamp = np.asarray(storage_voltage, dtype=np.float64) + 2.0 * params.diode_drop_v
     r = 2.0 * params.diode_resistance_ohm
+    inductor = np.asarray(inductor, dtype=np.float64)
     current = np.zeros_like(v)
     current = np.where(m == 1, (v - clamp) / r, current)
     current = np.where(m == 2, (v + clamp) / r, current)
-    return np.asarray(np.where(m >= 3, inductor, current), dtype=np.float64)
+    current = np.where((m == 3) | (m == 4), inductor, current)
+    current = np.where((m == 5) | (m == 7), inductor + (v - clamp) / r, current)
+    return np.asarray(np.where((m == 6) | (m == 8), inductor + (v + clamp) / r, current), dtype=np.float64)
 
 
 def port_current_scale(
@@ -105,7 +109,8 @@ def port_current_scale(
     m = np.asarray(mode).astype(np.int64)
     clamp = np.abs(np.asarray(storage_voltage, dtype=np.float64)) + 2.0 * params.diode_drop_v
     terms = (np.abs(np.asarray(voltage, dtype=np.float64)) + clamp) / (2.0 * params.diode_resistance_ohm)
-    sizes = np.where((m == 1) | (m == 2), terms, np.where(m >= 3, np.abs(np.asarray(inductor)), 0.0))
+    ring = np.abs(np.asarray(inductor, dtype=np.float64))
+    sizes = np.where((m == 1) | (m == 2), terms, np.where(m >= 5, terms + ring, np.where(m >= 3, ring, 0.0)))
     return float(np.max(sizes, initial=0.0))
 
 
