@@ -38,13 +38,14 @@ def _cli(*args: str, env: dict[str, str] | None = None, timeout: float = 300) ->
 @pytest.mark.parametrize(
     ('args', 'needle'),
     [
-        (['run', 'road', '--road-class', 'Z'], "road_class must be one of ABCDEFGH, got 'Z'"),
-        (['run', 'utm', '--load-kohm', '-3'], 'load_kohm must be > 0, got -3.0'),
+        (['run', 'road', '--road-class', 'Z'], "--road-class must be one of ABCDEFGH, got 'Z'"),
+        (['run', 'utm', '--load-kohm', '-3'], '--load-kohm must be > 0, got -3.0'),
         (['run', 'road', '--road-profile', '/no/such.csv'], '/no/such.csv: no such file'),
         (['run', 'utm', '--waveform', 'profile'], 'waveform profile needs --profile FILE.csv'),
-        (['run', 'road', '--speed-kmh', '-5'], 'speed_kmh must be > 0, got -5.0'),
-        (['run', 'utm', '--force-kn', '40'], 'force_kn must lie in [0, 25] kN'),
-        (['run', 'utm', '--frequency-hz', '0'], 'frequency_hz must be > 0, got 0.0'),
+        (['run', 'road', '--speed-kmh', '-5'], '--speed-kmh must be > 0, got -5.0'),
+        (['run', 'road', '--speed', '-5'], '--speed-kmh must be > 0, got -5.0'),  # an abbreviation, named whole
+        (['run', 'utm', '--force-kn', '40'], '--force-kn must lie in [0, 25] kN'),
+        (['run', 'utm', '--frequency-hz', '0'], '--frequency-hz must be > 0, got 0.0'),
         (['run', 'utm', '--bag', '/proc/x'], '/proc/x: cannot create the bag folder'),
         (['run', 'road', '--engine', 'inprocess', '--bag', '/proc/x/y'], '/proc/x/y: cannot create the bag folder'),
         (['run', 'utm', '--engine', 'inprocess', '--duration-s', '1e7'], 'holds 1e+10 samples, about 3.73e+03 GiB'),

@@ -122,14 +122,15 @@ def test_a_bad_circuit_parameter_stops_the_harvester_with_one_line(
 @pytest.mark.parametrize(
     ('args', 'words'),
     [
-        (['--circuit', 'sshi_parallel', '--gamma', '1.0'], 'gamma (inversion factor) must be in [0, 1), got 1.0'),
-        (['--circuit', 'bridge', '--diode-drop-v', '-1'], 'diode_drop_v must be >= 0, got -1.0'),
-        (['--circuit', 'bridge', '--storage-uf', '0'], 'storage_uf must be > 0, got 0.0'),
-        (['--circuit', 'bridge', '--storage-uf', '-5'], 'storage_uf must be > 0, got -5.0'),
-        (['--circuit', 'sece', '--inversion-inductance-mh', '0'], 'inversion_inductance_mh must be > 0, got 0.0'),
-        (['--circuit', 'sece', '--dc-load-kohm', '-1'], 'dc_load_kohm must be > 0, got -1.0'),
-        (['--circuit', 'bridge', '--battery-v', '0'], 'battery_v must be > 0, got 0.0'),
-        (['--circuit', 'bridge', '--battery-v', '-1'], 'battery_v must be > 0, got -1.0'),
+        (['--circuit', 'sshi_parallel', '--gamma', '1.0'], '--gamma (inversion factor) must be in [0, 1), got 1.0'),
+        (['--circuit', 'bridge', '--diode-drop-v', '-1'], '--diode-drop-v must be >= 0, got -1.0'),
+        (['--circuit', 'bridge', '--storage-uf', '0'], '--storage-uf must be > 0, got 0.0'),
+        (['--circuit', 'bridge', '--storage-uf', '-5'], '--storage-uf must be > 0, got -5.0'),
+        (['--circuit', 'bridge', '--storage-u', '0'], '--storage-uf must be > 0, got 0.0'),  # abbreviated
+        (['--circuit', 'sece', '--inversion-inductance-mh', '0'], '--inversion-inductance-mh must be > 0, got 0.0'),
+        (['--circuit', 'sece', '--dc-load-kohm', '-1'], '--dc-load-kohm must be > 0, got -1.0'),
+        (['--circuit', 'bridge', '--battery-v', '0'], '--battery-v must be > 0, got 0.0'),
+        (['--circuit', 'bridge', '--battery-v', '-1'], '--battery-v must be > 0, got -1.0'),
         (['--battery-v', '3'], '--battery-v is a DC load behind an interface circuit'),
         # an option for a part the circuit does not have would be ignored: refused instead
         (['--gamma', '0.9'], '--gamma does not apply to the resistor load; it is for --circuit sshi_parallel or'),

@@ -620,6 +620,29 @@ def _interrupt(signum: int, _frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _long_options(parser: argparse.ArgumentParser) -> dict[str, str]:
+    """Every command's options by their destination: ``{'storage_uf': '--storage-uf', ...}``."""
+    found: dict[str, str] = {}
+    for action in parser._actions:  # argparse keeps a parser's actions there
+        if isinstance(action, argparse._SubParsersAction):
+            for command in action.choices.values():
+                found.update(_long_options(command))
+        else:
+            longs = [o for o in action.option_strings if o.startswith('--')]
+            if longs:
+                found[action.dest] = longs[0]
+    return found
+
+
+def _as_typed(message: str, args: argparse.Namespace, options: dict[str, str]) -> str:
+    """A parameter error in the words of the command line: ``storage_uf must be > 0, got 0.0``
+    reads ``--storage-uf must be > 0, got 0.0`` where the value came from that option (typed
+    whole or abbreviated); an error of a study's YAML keeps the field's name."""
+    name, _, rest = message.partition(' ')
+    option = options.get(name)
+    return f'{option} {rest}' if rest and option and getattr(args, name, None) is not None else message
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -629,7 +652,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         return _command(args, parser)
-    except (ParameterError, InputFileError, BenchError, BagError, PackageDataError, SweepError) as exc:
+    except ParameterError as exc:
+        print(f'piezo-bench: error: {_as_typed(str(exc), args, _long_options(parser))}', file=sys.stderr)
+        return 2
+    except (InputFileError, BenchError, BagError, PackageDataError, SweepError) as exc:
         print(f'piezo-bench: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
