@@ -64,7 +64,11 @@ def read_columns(path: str | Path, required: tuple[str, ...], optional: tuple[st
 
 
 def write_columns(path: str | Path, columns: dict[str, FloatArray]) -> None:
-    """Write equal-length columns as a CSV table with a header row."""
+    """Write equal-length columns as a new CSV table with a header row.
+
+    An existing file is never overwritten (`InputFileError`), and the table appears whole or
+    not at all: it is written beside its name and renamed when complete.
+    """
     names = list(columns)
     arrays = [np.asarray(columns[name], dtype=np.float64) for name in names]
     lengths = {a.size for a in arrays}
@@ -72,9 +76,29 @@ def write_columns(path: str | Path, columns: dict[str, FloatArray]) -> None:
         msg = f'columns of unequal length: {dict(zip(names, (a.size for a in arrays), strict=True))}'
         raise ValueError(msg)
     file = Path(path)
-    file.parent.mkdir(parents=True, exist_ok=True)
-    with file.open('w', newline='', encoding='utf-8') as handle:
-        writer = csv.writer(handle)
-        writer.writerow(names)
-        for row in zip(*arrays, strict=True):
-            writer.writerow([repr(float(v)) for v in row])
+    if file.exists():
+        msg = f'{file}: exists already; not overwriting it'
+        raise InputFileError(msg)
+    partial = file.with_name(f'.{file.name}.partial')
+    try:
+        file.parent.mkdir(parents=True, exist_ok=True)
+        handle = partial.open('w', newline='', encoding='utf-8')
+    except OSError as exc:
+        msg = f'{file}: cannot write the CSV file ({exc.strerror or exc})'
+        raise InputFileError(msg) from None
+    try:
+        try:
+            with handle:
+                writer = csv.writer(handle)
+                writer.writerow(names)
+                for row in zip(*arrays, strict=True):
+                    writer.writerow([repr(float(v)) for v in row])
+        except OSError as exc:  # the disk filled, say
+            msg = f'{file}: cannot write the CSV file ({exc.strerror or exc})'
+            raise InputFileError(msg) from None
+        if file.exists():  # appeared while this one was written
+            msg = f'{file}: exists already; not overwriting it'
+            raise InputFileError(msg)
+        partial.rename(file)
+    finally:
+        partial.unlink(missing_ok=True)

@@ -353,6 +353,19 @@ def test_a_lab_measurement_imports_into_a_bag_that_report_and_export_read(tmp_pa
     np.testing.assert_allclose(back['measured_voltage'], lab['voltage'], rtol=1e-15)
     # the velocity is derived as the lab did: the same chain applied to the ideal stroke
     np.testing.assert_allclose(back['measured_velocity'][1500:], lab['velocity'][1500:], rtol=0.05, atol=2e-6)
+    # an export never overwrites a file (here the lab's own), and is refused before it writes anything
+    before = csv.read_bytes()
+    for args in (['--csv', str(csv)], ['--csv', str(tmp_path / 'new.csv'), '--foxglove', str(csv)]):
+        refused = _cli('export', str(bag), *args)
+        assert refused.returncode == 2
+        assert refused.stderr.strip() == f'piezo-bench: error: {csv}: exists already; not overwriting it'
+    assert csv.read_bytes() == before
+    assert not (tmp_path / 'new.csv').exists()
+    unwritable = _cli('export', str(bag), '--csv', '/proc/no/x.csv')
+    assert unwritable.returncode == 2
+    assert '/proc/no/x.csv: cannot write the CSV file' in unwritable.stderr
+    assert 'Traceback' not in unwritable.stderr
+    assert not [f.name for f in tmp_path.iterdir() if f.name.endswith('.partial')]
     # a lab bag holds a force, not a road: asked for the road, replay says so
     wrong = _cli('replay', str(bag), '--topics', '/road/height')
     assert wrong.returncode == 2

@@ -371,6 +371,10 @@ def _command_export(args: argparse.Namespace) -> int:
     if args.display_rate_hz is not None and not args.display_rate_hz > 0:
         msg = f'--display-rate-hz must be > 0, got {args.display_rate_hz}'
         raise ParameterError(msg)
+    for target in (args.csv, args.foxglove):  # before either is written
+        if target is not None and target.exists():
+            msg = f'{target}: exists already; not overwriting it'
+            raise InputFileError(msg)
     if args.csv is not None:
         table = export_columns(args.bag)
         write_columns(args.csv, table)
