@@ -49,8 +49,13 @@ def _cli(*args: str, env: dict[str, str] | None = None, timeout: float = 300) ->
         (['run', 'utm', '--bag', '/proc/x'], '/proc/x: cannot create the bag folder'),
         (['run', 'road', '--engine', 'inprocess', '--bag', '/proc/x/y'], '/proc/x/y: cannot create the bag folder'),
         (['run', 'utm', '--engine', 'inprocess', '--duration-s', '1e7'], 'holds 1e+10 samples, about 3.73e+03 GiB'),
-        (['run', 'road', '--duration-s', '1e12'], 'the run must last at most 1e+07 s (116 days), got 1e+12 s'),
-        (['run', 'utm', '--waveform', 'sine', '--cycles', '1000000000'], 'the run must last at most 1e+07 s'),
+        (['run', 'road', '--duration-s', '1e12'], '--duration-s must be at most 1e+07 s (116 days), got 1e+12 s'),
+        (['run', 'road', '--duration-s', 'inf'], '--duration-s must be a finite number > 0, got inf'),
+        (['run', 'road', '--speed-kmh', 'nan'], '--speed-kmh must be a finite number > 0, got nan'),
+        (
+            ['run', 'utm', '--waveform', 'sine', '--cycles', '1000000000'],
+            '--cycles must make a run of at most 1e+07 s (116 days); 1000000000 cycles last 5e+08 s',
+        ),
     ],
 )
 def test_bad_input_gives_a_one_line_error(args: list[str], needle: str) -> None:

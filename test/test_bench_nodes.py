@@ -139,8 +139,7 @@ def test_an_invalid_parameter_stops_the_node_with_a_message(ros_env: dict[str, s
         env=ros_env,
     )
     assert result.returncode == 2
-    assert 'mass_kg' in result.stderr
-    assert '-1.0' in result.stderr
+    assert 'parameter stack.mass_kg must be > 0, got -1.0' in result.stderr  # the node's own name for it
     assert 'Traceback' not in result.stderr
 
 

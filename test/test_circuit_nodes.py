@@ -103,9 +103,9 @@ def test_the_harvester_announces_its_circuit_law(ros_env: dict[str, str]) -> Non
     ('parameter', 'words'),
     [
         ('circuit:=flux', "unknown circuit 'flux'"),
-        ('gamma:=1.5', 'gamma (inversion factor) must be in [0, 1), got 1.5'),
+        ('gamma:=1.5', 'parameter gamma (inversion factor) must be in [0, 1), got 1.5'),
         ('diode_drop_v:=-0.2', 'diode_drop_v must be >= 0'),
-        ('storage_f:=0.0', 'storage_f must be > 0'),
+        ('storage_f:=0.0', 'parameter storage_f must be > 0'),
         ('battery_v:=3.0', 'not a battery'),
     ],
 )
@@ -127,6 +127,7 @@ def test_a_bad_circuit_parameter_stops_the_harvester_with_one_line(
         (['--circuit', 'bridge', '--storage-uf', '0'], '--storage-uf must be > 0, got 0.0'),
         (['--circuit', 'bridge', '--storage-uf', '-5'], '--storage-uf must be > 0, got -5.0'),
         (['--circuit', 'bridge', '--storage-u', '0'], '--storage-uf must be > 0, got 0.0'),  # abbreviated
+        (['--circuit', 'bridge', '--storage-uf', '1e400'], '--storage-uf must be a finite number > 0, got inf'),
         (['--circuit', 'sece', '--inversion-inductance-mh', '0'], '--inversion-inductance-mh must be > 0, got 0.0'),
         (['--circuit', 'sece', '--dc-load-kohm', '-1'], '--dc-load-kohm must be > 0, got -1.0'),
         (['--circuit', 'bridge', '--battery-v', '0'], '--battery-v must be > 0, got 0.0'),

@@ -28,6 +28,16 @@ __all__ = [
 ]
 
 
+def _require_given_positive(name: str, value: float) -> None:
+    """A value as the user gave it must be a finite number > 0 (``inf``, ``nan`` named as such)."""
+    if not math.isfinite(value):
+        msg = f'{name} must be a finite number > 0, got {value!r}'
+        raise ParameterError(msg)
+    if value <= 0.0:
+        msg = f'{name} must be > 0, got {value!r}'
+        raise ParameterError(msg)
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Everything that defines a run. Units as on the command line (km/h, kN, kOhm)."""
@@ -78,41 +88,34 @@ class RunConfig:
         if not isinstance(self.cycles, int) or self.cycles < 1:
             msg = f'cycles must be a positive integer, got {self.cycles!r}'
             raise ParameterError(msg)
-        if self.duration_s is not None and not (math.isfinite(self.duration_s) and self.duration_s > 0):
-            msg = f'duration_s must be > 0, got {self.duration_s!r}'
-            raise ParameterError(msg)
-        if not (math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0.0):
-            msg = f'sample_rate_hz must be > 0, got {self.sample_rate_hz!r}'
-            raise ParameterError(msg)
-        if not (math.isfinite(self.load_kohm) and self.load_kohm > 0.0):
-            msg = f'load_kohm must be > 0, got {self.load_kohm!r}'
-            raise ParameterError(msg)
+        if self.duration_s is not None:
+            _require_given_positive('duration_s', self.duration_s)
+        _require_given_positive('sample_rate_hz', self.sample_rate_hz)
+        _require_given_positive('load_kohm', self.load_kohm)
         # in the units the user gave them (the core checks them again, in SI)
-        if not (math.isfinite(self.speed_kmh) and self.speed_kmh > 0.0):
-            msg = f'speed_kmh must be > 0, got {self.speed_kmh!r}'
-            raise ParameterError(msg)
+        _require_given_positive('speed_kmh', self.speed_kmh)
         if not (math.isfinite(self.force_kn) and 0.0 <= self.force_kn <= 25.0):
             msg = f'force_kn must lie in [0, 25] kN (the load cell range, compression only), got {self.force_kn!r}'
             raise ParameterError(msg)
-        if not (math.isfinite(self.frequency_hz) and self.frequency_hz > 0.0):
-            msg = f'frequency_hz must be > 0, got {self.frequency_hz!r}'
-            raise ParameterError(msg)
+        _require_given_positive('frequency_hz', self.frequency_hz)
         if self.scenario == 'utm' and self.waveform == 'profile' and not self.profile:
             msg = 'waveform profile needs --profile FILE.csv'
             raise ParameterError(msg)
         for name in ('storage_uf', 'inversion_inductance_mh', 'dc_load_kohm', 'battery_v'):
             value = getattr(self, name)
-            if value is not None and not (math.isfinite(value) and value > 0.0):
-                msg = f'{name} must be > 0, got {value!r}'
-                raise ParameterError(msg)
+            if value is not None:
+                _require_given_positive(name, value)
         self.circuit_params()  # a bad circuit option is an error before anything runs
         # the length, given or what --cycles make of the period (a profile is as long as its file)
         length = self.duration_s
         if length is None and self.scenario == 'utm' and self.waveform != 'profile':
             length = self.resolved_duration_s()
         if length is not None and length > MAX_DURATION_S:
-            days = MAX_DURATION_S / 86400.0
-            msg = f'the run must last at most {MAX_DURATION_S:g} s ({days:.0f} days), got {length:g} s'
+            most = f'at most {MAX_DURATION_S:g} s ({MAX_DURATION_S / 86400.0:.0f} days)'
+            if self.duration_s is not None:
+                msg = f'duration_s must be {most}, got {length:g} s'
+            else:
+                msg = f'cycles must make a run of {most}; {self.cycles} cycles last {length:g} s'
             raise ParameterError(msg)
 
     def circuit_params(self) -> CircuitParams:

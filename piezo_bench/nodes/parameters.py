@@ -123,5 +123,9 @@ def declare_dataclass(
     try:
         return cls(**kwargs)
     except ParameterError as exc:
-        msg = f'invalid parameter in {prefix.rstrip(".") or cls.__name__}: {exc}'
+        name, _, rest = str(exc).partition(' ')
+        if rest and name in kwargs:  # the dataclass named its field: name the node's parameter
+            msg = f'parameter {prefix}{name} {rest}'
+        else:  # a rule over several fields (a battery voltage without a battery, say)
+            msg = f'invalid {prefix.rstrip(".") + " " if prefix else ""}parameters: {exc}'
         raise NodeStartupError(msg) from exc
