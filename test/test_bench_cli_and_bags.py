@@ -56,6 +56,13 @@ def _cli(*args: str, env: dict[str, str] | None = None, timeout: float = 300) ->
             ['run', 'utm', '--waveform', 'sine', '--cycles', '1000000000'],
             '--cycles must make a run of at most 1e+07 s (116 days); 1000000000 cycles last 5e+08 s',
         ),
+        (['run', 'utm', '--cycles', '3', '--duration-s', '10'], '--cycles and --duration-s both set the run'),
+        (['run', 'utm', '--force-kn', '0.05'], "--force-kn must be at least the sine's 0.1 kN pre-load, got 0.05"),
+        # DDS would fail on these with a traceback or in its own words, after the nodes started
+        (['run', 'road', '--domain-id', '-1'], '--domain-id must be a ROS domain in [0, 232], got -1'),
+        (['run', 'road', '--domain-id', '300'], '--domain-id must be a ROS domain in [0, 232], got 300'),
+        (['replay', 'no_bag', '--timeout-s', '0'], '--timeout-s must be a finite number > 0, got 0.0'),
+        (['sweep', '--summary', 'x', '--heatmap', 'a,b', '--no-plots'], '--heatmap chooses the axes of a plot'),
     ],
 )
 def test_bad_input_gives_a_one_line_error(args: list[str], needle: str) -> None:
@@ -64,6 +71,15 @@ def test_bad_input_gives_a_one_line_error(args: list[str], needle: str) -> None:
     assert needle in result.stderr
     assert 'Traceback' not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_a_core_parameter_is_named_by_the_option_that_sets_it() -> None:
+    from piezo_bench.bench.cli import _as_typed, _long_options, build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(['identify', 'run_bag', '--operators', '0'])
+    message = _as_typed('n_operators must be an integer in [1, 10], got 0', args, _long_options(parser))
+    assert message == '--operators must be an integer in [1, 10], got 0'
 
 
 def test_a_step_run_prints_its_mean_powers_not_a_table_of_dashes(tmp_path: Path) -> None:
@@ -382,7 +398,7 @@ def test_import_refuses_a_non_uniform_time_base(tmp_path: Path) -> None:
     csv.write_text('time_s,force_N\n0.0,1.0\n0.001,2.0\n0.002,3.0\n0.0045,4.0\n0.0055,5.0\n')
     result = _cli('import', str(csv), '--out', str(tmp_path / 'bag'))
     assert result.returncode == 2
-    assert f'{csv}: line 5: not uniformly sampled' in result.stderr
+    assert f'{csv}: line 5: not uniformly sampled (a time step of 0.0025 s; the median is 0.001 s)' in result.stderr
     assert not (tmp_path / 'bag').exists()  # nothing half-written
 
 

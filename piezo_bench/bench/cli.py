@@ -103,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     utm.add_argument('--waveform', choices=('step', 'sine', 'profile'), default='sine')
     utm.add_argument('--force-kn', type=float, default=1.0, help='step force or sine peak force [kN]')
     utm.add_argument('--frequency-hz', type=float, default=2.0, help='sine frequency [Hz]')
-    utm.add_argument('--cycles', type=int, default=10, help='cycles to run (step: 10 s each)')
+    utm.add_argument('--cycles', type=int, default=None, help='cycles to run (default 10; step: 10 s each)')
     utm.add_argument('--profile', default=None, help='CSV with time_s, force_N for --waveform profile')
     _add_common_run_options(utm)
     export = sub.add_parser('export', help="write a bag's signals as one wide CSV table (SI units)")
@@ -259,6 +259,9 @@ def _command_sweep(args: argparse.Namespace) -> int:
     if args.summary is not None:
         if args.study is not None or args.out is not None:
             msg = 'sweep --summary DIR reads a stored study: give no STUDY and no --out with it'
+            raise ParameterError(msg)
+        if args.heatmap is not None and args.no_plots:
+            msg = '--heatmap chooses the axes of a plot that --no-plots leaves out: give one of them'
             raise ParameterError(msg)
         from .sweep_summary import summarize
 
@@ -420,13 +423,16 @@ def _config_from_args(args: argparse.Namespace) -> RunConfig:
             **common, **given, road_class=args.road_class, speed_kmh=args.speed_kmh, road_profile=args.road_profile
         )
     else:
+        if args.cycles is not None and args.duration_s is not None:
+            msg = "--cycles and --duration-s both set the run's length: give one of them"
+            raise ParameterError(msg)
         config = RunConfig(
             **common,
             **given,
             waveform=args.waveform,
             force_kn=args.force_kn,
             frequency_hz=args.frequency_hz,
-            cycles=args.cycles,
+            cycles=10 if args.cycles is None else args.cycles,
             profile=args.profile,
         )
     _refuse_unused_circuit_options(config, given)
@@ -638,13 +644,35 @@ def _long_options(parser: argparse.ArgumentParser) -> dict[str, str]:
     return found
 
 
+#: The core's names for what an option of another name sets.
+_CORE_NAMES = {'n_operators': 'operators'}
+
+
 def _as_typed(message: str, args: argparse.Namespace, options: dict[str, str]) -> str:
     """A parameter error in the words of the command line: ``storage_uf must be > 0, got 0.0``
     reads ``--storage-uf must be > 0, got 0.0`` where the value came from that option (typed
     whole or abbreviated); an error of a study's YAML keeps the field's name."""
     name, _, rest = message.partition(' ')
+    name = _CORE_NAMES.get(name, name)
     option = options.get(name)
     return f'{option} {rest}' if rest and option and getattr(args, name, None) is not None else message
+
+
+#: The DDS domains (Fast DDS derives its ports from the id; above 232 they pass 65535).
+MAX_DOMAIN_ID = 232
+
+
+def _check_bench_options(args: argparse.Namespace) -> None:
+    """The node bench's own options, before anything starts (DDS would fail on them later,
+    with a traceback or in its own words)."""
+    domain = getattr(args, 'domain_id', None)
+    if domain is not None and not 0 <= domain <= MAX_DOMAIN_ID:
+        msg = f'--domain-id must be a ROS domain in [0, {MAX_DOMAIN_ID}], got {domain}'
+        raise ParameterError(msg)
+    timeout = getattr(args, 'timeout_s', None)
+    if timeout is not None and not (math.isfinite(timeout) and timeout > 0.0):
+        msg = f'--timeout-s must be a finite number > 0, got {timeout}'
+        raise ParameterError(msg)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -655,6 +683,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # handlers are back when main returns (main is also called as a library function)
     previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
+        _check_bench_options(args)
         return _command(args, parser)
     except ParameterError as exc:
         print(f'piezo-bench: error: {_as_typed(str(exc), args, _long_options(parser))}', file=sys.stderr)

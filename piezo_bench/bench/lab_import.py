@@ -42,7 +42,8 @@ def import_measurement(csv: Path, out: Path, frame_size: int = 100, period_s: fl
     irregular = np.flatnonzero(np.abs(steps - period) > 0.01 * period)
     if irregular.size:
         line = int(irregular[0]) + 3
-        msg = f'{csv}: line {line}: not uniformly sampled (step {steps[irregular[0]]!r} s, not {period!r} s)'
+        step = float(steps[irregular[0]])
+        msg = f'{csv}: line {line}: not uniformly sampled (a time step of {step:.6g} s; the median is {period:.6g} s)'
         raise InputFileError(msg)
     rate = 1.0 / period
     n = t.size

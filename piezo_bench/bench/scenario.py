@@ -98,6 +98,10 @@ class RunConfig:
             msg = f'force_kn must lie in [0, 25] kN (the load cell range, compression only), got {self.force_kn!r}'
             raise ParameterError(msg)
         _require_given_positive('frequency_hz', self.frequency_hz)
+        preload_kn = SineExcitation().min_force_n / 1e3
+        if self.scenario == 'utm' and self.waveform == 'sine' and self.force_kn < preload_kn:
+            msg = f"force_kn must be at least the sine's {preload_kn:g} kN pre-load, got {self.force_kn!r}"
+            raise ParameterError(msg)
         if self.scenario == 'utm' and self.waveform == 'profile' and not self.profile:
             msg = 'waveform profile needs --profile FILE.csv'
             raise ParameterError(msg)
