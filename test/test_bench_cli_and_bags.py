@@ -82,6 +82,20 @@ def test_a_core_parameter_is_named_by_the_option_that_sets_it() -> None:
     assert message == '--operators must be an integer in [1, 10], got 0'
 
 
+def test_a_run_that_went_well_leaves_no_log_folder(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """Without --log-dir the nodes log to a temporary folder; it goes with a run that went well."""
+    out = tmp_path / 'run.json'
+    run = ['run', 'utm', '--duration-s', '1', '--domain-id', ros_env['ROS_DOMAIN_ID'], '--report-json', str(out)]
+    result = _cli(*run, env=ros_env)
+    assert result.returncode == 0, result.stderr
+    assert json.loads(out.read_text())['log_dir'] is None
+    kept = tmp_path / 'logs'
+    result = _cli(*run, '--log-dir', str(kept), env=ros_env)
+    assert result.returncode == 0, result.stderr
+    assert json.loads(out.read_text())['log_dir'] == str(kept)
+    assert (kept / 'harvester.log').is_file()
+
+
 def test_a_step_run_prints_its_mean_powers_not_a_table_of_dashes(tmp_path: Path) -> None:
     """A step has no cycle, so Tables 1-4 have nothing to show: the run's mean powers are printed."""
     out = tmp_path / 'step.json'
@@ -231,7 +245,7 @@ def test_interrupting_the_bench_stops_every_node(ros_env: dict[str, str], tmp_pa
     logs = tmp_path / 'logs'
     proc = subprocess.Popen(
         [sys.executable, '-m', 'piezo_bench.bench.cli', 'run', 'road', '--duration-s', '3600', '--log-dir', str(logs),
-         '--domain-id', os.environ['ROS_DOMAIN_ID']],
+         '--domain-id', os.environ['ROS_DOMAIN_ID'], '--bag', str(tmp_path / 'cut')],
         env=ros_env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -249,6 +263,11 @@ def test_interrupting_the_bench_stops_every_node(ros_env: dict[str, str], tmp_pa
     node_logs = sorted(p.stem for p in logs.glob('*.log'))
     assert 'transducer' in node_logs
     assert _node_processes(os.environ['ROS_DOMAIN_ID']) == []
+    # the bag stands, and its report says it holds part of the run
+    report = _cli('report', str(tmp_path / 'cut'))
+    assert report.returncode == 0, report.stderr
+    assert re.search(r'cut short: the bag holds [0-9.]+ s of the 3600 s run and no final report', report.stdout)
+    assert 'measured ' in report.stdout
 
 
 def _node_processes(domain: str) -> list[int]:

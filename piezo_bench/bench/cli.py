@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import os
+import shutil
 import signal
 import sys
 import time
@@ -237,6 +238,7 @@ def _command_replay(args: argparse.Namespace) -> int:
     )
     outcome = _run_with_externals(runner)
     _print_warnings(outcome.warnings)
+    _tidy_logs(outcome, args.log_dir)
     report = node_run_report(config, outcome, args.record, f'{args.engine} (replay)')
     report['replayed_from'] = str(args.bag)
     print(f'replay of {args.bag} ({topic})')
@@ -351,6 +353,13 @@ def _command_report(args: argparse.Namespace) -> int:
     stored, config, files = report_bag(args.bag, args.out)
     scenario = config.get('scenario', 'measurement')
     print(f'{args.bag}: {scenario} run')
+    planned = config.get('duration_s')
+    if stored is not None and stored.get('ideal') is None and scenario in ('road', 'utm') and planned:
+        held = float(stored.get('duration_s', 0.0))
+        print(
+            f'cut short: the bag holds {held:.6g} s of the {float(planned):.6g} s run and no final report; '
+            'the figures are those of its measured signals'
+        )
     if stored is None:
         print('no efficiency figures: the bag holds neither a final report nor measured signals')
     else:
@@ -509,6 +518,13 @@ def _names(text: str) -> tuple[str, ...]:
     return tuple(name.strip() for name in text.split(',') if name.strip())
 
 
+def _tidy_logs(outcome: RunOutcome, asked: Path | None) -> None:
+    """A run that went well leaves no temporary log folder behind (one per run piles up in
+    /tmp); its logs stay where the user asked for them (``--log-dir``), or when it warned."""
+    if asked is None and not outcome.warnings:
+        shutil.rmtree(outcome.log_dir, ignore_errors=True)
+
+
 def _run_with_externals(runner: BenchRunner) -> RunOutcome:
     """Run, first telling the user how to start each outside node (on stderr: the report is stdout)."""
     for name in runner.external:
@@ -547,6 +563,7 @@ def _run_nodes(config: RunConfig, args: argparse.Namespace) -> dict[str, object]
     )
     outcome = _run_with_externals(runner)
     _print_warnings(outcome.warnings)
+    _tidy_logs(outcome, args.log_dir)
     return node_run_report(config, outcome, args.bag, args.engine)
 
 
@@ -558,7 +575,7 @@ def node_run_report(
     report['startup_s'] = outcome.startup_s
     report['command_wall_time_s'] = outcome.total_wall_s
     report['harvested_J'] = outcome.report.get('harvested_J')
-    report['log_dir'] = str(outcome.log_dir)
+    report['log_dir'] = str(outcome.log_dir) if outcome.log_dir.exists() else None  # kept: see _tidy_logs
     if bag is not None:
         report['bag'] = str(bag)
     return report
