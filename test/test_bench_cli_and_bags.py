@@ -412,6 +412,21 @@ def test_a_lab_measurement_imports_into_a_bag_that_report_and_export_read(tmp_pa
     assert f'{bag}: records no /road/height frames to replay' in wrong.stderr
 
 
+def test_a_measurement_imported_without_a_period_is_not_called_a_utm_run(tmp_path: Path) -> None:
+    from piezo_bench.core import StepExcitation, simulate_utm
+    from piezo_bench.csvio import write_columns
+
+    lab = simulate_utm(StepExcitation(1000.0), 1.0).signals
+    csv = tmp_path / 'lab.csv'
+    columns = {'time_s': 'time', 'force_N': 'force', 'displacement_m': 'displacement', 'voltage_V': 'voltage'}
+    write_columns(csv, {name: lab[key] for name, key in columns.items()} | {'current_A': lab['current']})
+    assert _cli('import', str(csv), '--out', str(tmp_path / 'bag')).returncode == 0
+    report = _cli('report', str(tmp_path / 'bag'))
+    assert report.returncode == 0, report.stderr
+    assert 'measurement without a period (import --period-s gives per-cycle figures)' in report.stdout
+    assert 'UTM' not in report.stdout
+
+
 def test_import_refuses_a_non_uniform_time_base(tmp_path: Path) -> None:
     csv = tmp_path / 'jitter.csv'
     csv.write_text('time_s,force_N\n0.0,1.0\n0.001,2.0\n0.002,3.0\n0.0045,4.0\n0.0055,5.0\n')

@@ -114,6 +114,9 @@ def format_report(report: Mapping[str, Any], header: bool = True) -> str:
         circuit = (report.get('circuit') or {}).get('name', 'resistive')
         load_kohm = float(config.get('load_kohm', math.nan)) if circuit == 'resistive' else math.nan  # '-': a circuit
         table = format_utm_table(report, force_kn, load_kohm)
+    elif scenario == 'measurement':  # imported without --period-s: it may be a road's, or anything
+        title = 'measurement without a period (import --period-s gives per-cycle figures): mean powers over it'
+        table = _mean_power_table(report, title, 'source', 'lab')
     else:  # a step or a force profile has no cycle: the run's mean powers
         title = 'UTM run without a period (step or profile): mean powers over the run'
         table = _mean_power_table(report, title, 'F (kN)', _fmt(config.get('force_kn'), 1.0, 2))
