@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['InputFileError', 'read_columns', 'write_columns']
+__all__ = ['InputFileError', 'read_columns', 'refuse_existing', 'write_columns']
 
 FloatArray = NDArray[np.float64]
 
@@ -63,6 +63,13 @@ def read_columns(path: str | Path, required: tuple[str, ...], optional: tuple[st
     return {name: np.asarray(values, dtype=np.float64) for name, values in data.items()}
 
 
+def refuse_existing(path: str | Path) -> None:
+    """An output file the user named must not exist yet: `InputFileError` if it does."""
+    if Path(path).exists():
+        msg = f'{path}: exists already; not overwriting it'
+        raise InputFileError(msg)
+
+
 def write_columns(path: str | Path, columns: dict[str, FloatArray]) -> None:
     """Write equal-length columns as a new CSV table with a header row.
 
@@ -76,9 +83,7 @@ def write_columns(path: str | Path, columns: dict[str, FloatArray]) -> None:
         msg = f'columns of unequal length: {dict(zip(names, (a.size for a in arrays), strict=True))}'
         raise ValueError(msg)
     file = Path(path)
-    if file.exists():
-        msg = f'{file}: exists already; not overwriting it'
-        raise InputFileError(msg)
+    refuse_existing(file)
     partial = file.with_name(f'.{file.name}.partial')
     try:
         file.parent.mkdir(parents=True, exist_ok=True)
@@ -96,9 +101,7 @@ def write_columns(path: str | Path, columns: dict[str, FloatArray]) -> None:
         except OSError as exc:  # the disk filled, say
             msg = f'{file}: cannot write the CSV file ({exc.strerror or exc})'
             raise InputFileError(msg) from None
-        if file.exists():  # appeared while this one was written
-            msg = f'{file}: exists already; not overwriting it'
-            raise InputFileError(msg)
+        refuse_existing(file)  # it may have appeared while this one was written
         partial.rename(file)
     finally:
         partial.unlink(missing_ok=True)

@@ -18,7 +18,7 @@ from ..bag import BagError
 from ..contract import REPLAYABLE
 from ..core import ParameterError
 from ..core.params import CIRCUITS, CircuitParams
-from ..csvio import InputFileError, write_columns
+from ..csvio import InputFileError, refuse_existing, write_columns
 from ..jsonio import json_safe
 from ..share import PackageDataError
 from .runner import SOURCES as SOURCE_OF
@@ -384,9 +384,8 @@ def _command_export(args: argparse.Namespace) -> int:
         msg = f'--display-rate-hz must be > 0, got {args.display_rate_hz}'
         raise ParameterError(msg)
     for target in (args.csv, args.foxglove):  # before either is written
-        if target is not None and target.exists():
-            msg = f'{target}: exists already; not overwriting it'
-            raise InputFileError(msg)
+        if target is not None:
+            refuse_existing(target)
     if args.csv is not None:
         table = export_columns(args.bag)
         write_columns(args.csv, table)

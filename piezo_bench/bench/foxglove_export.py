@@ -13,7 +13,7 @@ from typing import Any
 
 from ..bag import BagError, jazzy_typestore, open_reader, read_frame_topics
 from ..contract import FRAME_TOPICS
-from ..csvio import InputFileError
+from ..csvio import InputFileError, refuse_existing
 from ..foxglove_view import (
     EFFICIENCY_CHANNEL,
     HYSTERESIS_CHANNEL,
@@ -31,9 +31,7 @@ __all__ = ['export_foxglove']
 
 def export_foxglove(bag: Path, out: Path, display_rate_hz: float | None = None) -> dict[str, int]:
     """Write ``out``; the number of messages per channel. ``display_rate_hz``: None keeps every sample."""
-    if out.exists():
-        msg = f'{out}: exists already; not overwriting it'
-        raise InputFileError(msg)
+    refuse_existing(out)
     frames = read_frame_topics(bag)
     topics = [t for t in FRAME_TOPICS if frames.get(t)]
     if not topics:
