@@ -320,7 +320,8 @@ def _steps(
 #
 # A circuit model has modes (diodes off / conducting, inductor ring); in each the plant and
 # the circuit are one linear FOH system over ``z = [s, i_L, V_s, u_known, 1, v_h, du_known,
-# 0, dv_h]``. ``phi[m, l]``, ``charge[m, l]`` and ``forms[m, l]`` are the exact transition,
+# 0, dv_h]``. ``phi_t[m, l]``, ``charge[m, l]`` and ``forms[m, l]`` are the exact transition
+# (transposed: ``phi_t[m, l, c]`` is its column ``c``),
 # terminal-charge row and energy forms of mode ``m`` over ``H / 2^l`` (``H`` one sub-step).
 # A mode's guards are rows over ``z``; a guard is crossed where its value becomes > 0, which
 # is located to ``H / 2^L`` by bisection on these binary steps, and the step restarts there
@@ -408,17 +409,20 @@ def _first_crossed(guards: np.ndarray, actions: np.ndarray, m: int, z: np.ndarra
 
 
 @njit(cache=True, inline='always')
-def _propagate(phi: np.ndarray, m: int, lv: int, z: np.ndarray, z_out: np.ndarray, ns: int, dt: float) -> None:
-    """``z_out = phi[m, lv] z``: one exact block of mode ``m`` at level ``lv``, ``dt`` long.
+def _propagate(phi_t: np.ndarray, m: int, lv: int, z: np.ndarray, z_out: np.ndarray, ns: int, dt: float) -> None:
+    """``z_out = phi_t[m, lv]^T z``: one exact block of mode ``m`` at level ``lv``, ``dt`` long.
 
     Only the ``ns`` plant rows are multiplied out: the inputs' rows are first-order holds,
-    ``u + dt du`` for the known inputs and ``v_h`` and ``du`` for their slopes."""
+    ``u + dt du`` for the known inputs and ``v_h`` and ``du`` for their slopes. The columns
+    are added one by one, so the ``ns`` sums are independent (they vectorise) and each is
+    added in the order of ``z``, as a row's dot product would be: the same bits."""
     nz = z.size
     for a in range(ns):
-        s = 0.0
-        for b in range(nz):
-            s += phi[m, lv, a, b] * z[b]
-        z_out[a] = s
+        z_out[a] = 0.0
+    for b in range(nz):
+        zb = z[b]
+        for a in range(ns):
+            z_out[a] += phi_t[m, lv, b, a] * zb
     held = (nz - ns) // 2  # the known inputs and v_h
     for k in range(ns, ns + held):
         z_out[k] = z[k] + dt * z[k + held]
@@ -480,8 +484,23 @@ def _accumulate(
     acc[nf] += _dot3(charge, m, lv, z)
     if track:
         acc[nf + 1] += _dot3(charge, m, lv, e)
-    if not energies:
-        return
+    if energies:
+        _gather_energies(forms, active, m, lv, z, gram, key, out, row)
+
+
+@njit(cache=True, inline='always')
+def _gather_energies(
+    forms: np.ndarray,
+    active: np.ndarray,
+    m: int,
+    lv: int,
+    z: np.ndarray,
+    gram: np.ndarray,
+    key: np.ndarray,
+    out: np.ndarray,
+    row: int,
+) -> None:
+    """The energies of `_accumulate`: the block of mode ``m`` at level ``lv`` from ``z`` into ``gram``."""
     if key[2] != 0 and (key[0] != m or key[1] != lv):
         _flush_energies(forms, active, gram, key, out, row)
     key[0] = m
@@ -601,7 +620,7 @@ def _crossed(
 
 @njit(cache=True)
 def run_circuit_steps(
-    phi: np.ndarray,
+    phi_t: np.ndarray,
     charge: np.ndarray,
     forms: np.ndarray,
     active: np.ndarray,
@@ -641,21 +660,21 @@ def run_circuit_steps(
     each interval, ``out_counts[:, 0]`` the sensor wakes and ``out_counts[:, 1]`` the events
     located in it.
     """
-    nz = phi.shape[2]
+    nz = phi_t.shape[2]
     n_kinks = 2 * play_state.size
     _circuit_steps(
-        phi, charge, forms, active, guards, actions, scan_level, constants, force_row, voltage_row, clamp_row, known,
+        phi_t, charge, forms, active, guards, actions, scan_level, constants, force_row, voltage_row, clamp_row, known,
         state, hyst_state, play_state, thresholds, slopes, mode_state, detector, substeps, step_s, has_hysteresis,
         stored_diag, out_states, out_hyst, out_energy, out_dissipated, out_stored, out_mode, out_counts,
         np.zeros((7, nz)), np.zeros(forms.shape[2] + 4), np.zeros((nz, nz)), np.zeros(3, dtype=np.int64),
         np.zeros(9), np.empty((2, nz)), np.empty(n_kinks), np.empty(n_kinks),
-        np.zeros(actions.shape[0], dtype=np.bool_),
+        np.zeros(actions.shape[0], dtype=np.bool_), np.zeros(actions.shape[0], dtype=np.bool_),
     )  # fmt: skip
 
 
 @_without_refcounts  # see `_steps`
 def _circuit_steps(
-    phi: np.ndarray,
+    phi_t: np.ndarray,
     charge: np.ndarray,
     forms: np.ndarray,
     active: np.ndarray,
@@ -694,14 +713,16 @@ def _circuit_steps(
     kinks: np.ndarray,
     g_scratch: np.ndarray,
     guarded: np.ndarray,
+    carries: np.ndarray,
 ) -> None:
     """`run_circuit_steps`' loop, with its scratch arrays: ``vectors`` the seven state vectors of
     a segment's walk (``z0 z z_seg e zb eb ztmp``), ``guarded[m]`` whether mode ``m`` has a guard
     to watch (the off mode of SECE and of the series SSHI has none but the sensor node's wake),
-    the rest as named there."""
+    ``carries[m]`` whether current can flow through the terminals in mode ``m`` (its charge rows
+    are not all zero), the rest as named there."""
     ns = state.size
     nk = known.shape[1]
-    nz = phi.shape[2]
+    nz = phi_t.shape[2]
     nf = forms.shape[2]
     i_vh = ns + nk
     i_dvh = nz - 1
@@ -710,7 +731,7 @@ def _circuit_steps(
     sub_s = step_s / substeps
     kind = int(constants[CC_KIND])
     min_swing = constants[CC_MIN_SWING]
-    levels = phi.shape[1] - 1
+    levels = phi_t.shape[1] - 1
     total_ticks = np.int64(1) << levels
     z0, z, z_seg, e, zb, eb, ztmp = vectors[0], vectors[1], vectors[2], vectors[3], vectors[4], vectors[5], vectors[6]
     hyst[7] = 1.0 if kind in (KIND_BRIDGE, KIND_SSHI_PARALLEL) else 0.0
@@ -721,6 +742,11 @@ def _circuit_steps(
     tick_s = sub_s / total_ticks
     n_guards = actions.shape[1]
     for m in range(actions.shape[0]):
+        carries[m] = False
+        for lv in range(charge.shape[1]):
+            for c in range(nz):
+                if charge[m, lv, c] != 0.0:
+                    carries[m] = True
         guarded[m] = False
         for g in range(actions.shape[1]):
             if actions[m, g] != ACTION_NONE:
@@ -793,28 +819,41 @@ def _circuit_steps(
                 z[i_vh] = vh
                 whole = False  # the tabled block taken whole, nothing crossed in it
                 seg_level = 0
-                if has_hysteresis and aligned:  # one block: its charge row is in the table
+                q_base = 0.0
+                # The element carries no current in this mode (the leads of SECE and of the series
+                # SSHI open) and nothing else sets its voltage (the bridge's blocking, see
+                # `_preferred_vh`): v_h holds, and the segment needs no solve and no trial walk.
+                held = has_hysteresis and not carries[mode] and hyst[7] == 0.0
+                if held:
+                    dv = 0.0
+                    vh_next = vh
+                if has_hysteresis and aligned and held:
+                    seg_level = levels - j
+                    z[i_dvh] = 0.0
+                    _propagate(phi_t, mode, seg_level, z, zb, ns, sub_s / (1 << seg_level))
+                    whole = not check or _first_crossed(guards, actions, mode, zb, n_check, skip) < 0
+                elif has_hysteresis and aligned:  # one block: its charge row is in the table
                     seg_level = levels - j
                     seg_s = sub_s / (1 << seg_level)
                     slope = charge[mode, seg_level, i_dvh] / seg_s
                     z[i_dvh] = 0.0
                     q_base = _dot3(charge, mode, seg_level, z)
-                    # the block's end is affine in the slope of v_h: zb(dv) = zb(0) + dv phi[:, dv_h]
-                    _propagate(phi, mode, seg_level, z, zb, ns, seg_s)
+                    # the block's end is affine in the slope of v_h: zb(dv) = zb(0) + dv phi_t[dv_h]
+                    _propagate(phi_t, mode, seg_level, z, zb, ns, seg_s)
                     pref = _preferred_vh(hyst, rows, mode, zb, vh)  # (mode 0: v_t does not depend on v_h)
                     vh_next = solve_play_voltage_into(
                         play_state, thresholds, slopes, slope, qp + q_base - slope * vh, pref, kinks, g_scratch
                     )
                     dv = (vh_next - vh) / seg_s
                     for a in range(nz):
-                        zb[a] += dv * phi[mode, seg_level, a, i_dvh]
+                        zb[a] += dv * phi_t[mode, seg_level, i_dvh, a]
                     z[i_dvh] = dv
                     whole = not check or _first_crossed(guards, actions, mode, zb, n_check, skip) < 0
                 if whole:
                     _fill(acc, 0.0)
-                    _accumulate(
-                        forms, active, charge, mode, seg_level, z, e, False, acc, True, gram, gram_key, out_energy, i
-                    )
+                    # the block's charge: q_base had dv_h's term (the last) at 0, so this is the same sum
+                    acc[nf] += q_base + charge[mode, seg_level, i_dvh] * dv
+                    _gather_energies(forms, active, mode, seg_level, z, gram, gram_key, out_energy, i)
                     _copy(zb, z)
                     reached = seg_end
                 else:
@@ -823,7 +862,7 @@ def _circuit_steps(
                     _fill(e, 0.0)
                     e[i_dvh] = 1.0
                     _fill(acc, 0.0)
-                    hyst[0] = 1.0 if has_hysteresis else 0.0
+                    hyst[0] = 1.0 if has_hysteresis and not held else 0.0
                     hyst[1] = vh
                     hyst[2] = qp
                     hyst[3] = dv
@@ -834,7 +873,7 @@ def _circuit_steps(
                     # and the same interval walked again with that slope, as the step's solution.
                     walk_end = seg_end
                     for walk in range(2):
-                        trial = has_hysteresis and walk == 0
+                        trial = has_hysteresis and walk == 0 and not held
                         walk_check = check and walk == 0
                         wt = tick
                         while wt < walk_end:
@@ -849,9 +888,9 @@ def _circuit_steps(
                             for fine in range(lv, levels + 2):
                                 step = min(fine, levels)
                                 block_s = tick_s * (np.int64(1) << (levels - step))
-                                _propagate(phi, mode, step, z, zb, ns, block_s)
+                                _propagate(phi_t, mode, step, z, zb, ns, block_s)
                                 if trial:
-                                    _propagate(phi, mode, step, e, eb, ns, block_s)
+                                    _propagate(phi_t, mode, step, e, eb, ns, block_s)
                                 if walk_check and fine <= levels:
                                     hyst[4] = (wt + (np.int64(1) << (levels - step)) - tick) * tick_s
                                     hyst[5] = acc[nf] + _dot3(charge, mode, step, z)

@@ -467,7 +467,8 @@ class CircuitSimulator:
             _cached_level_tables(system, weights, charge, sub_s, LEVELS)
             for system, weights, charge in zip(model.systems, model.flow_weights, model.charge_rows, strict=True)
         ]
-        self._phi = np.ascontiguousarray(np.array([t[0] for t in tables]))
+        # the kernel reads the transitions by column (see `_kernels._propagate`)
+        self._phi_t = np.ascontiguousarray(np.array([t[0] for t in tables]).transpose(0, 1, 3, 2))
         self._charge = np.ascontiguousarray(np.array([t[1] for t in tables]))
         self._forms = np.ascontiguousarray(np.array([t[2] for t in tables]))
         self._active = np.any(self._forms != 0.0, axis=(1, 3, 4))  # by mode and flow
@@ -540,7 +541,7 @@ class CircuitSimulator:
             ext = np.ascontiguousarray(np.vstack([self._last_known[None, :], known[first:]]))
             m = self.model
             run_circuit_steps(
-                self._phi, self._charge, self._forms, self._active, m.guards, m.actions, self._scan, m.constants,
+                self._phi_t, self._charge, self._forms, self._active, m.guards, m.actions, self._scan, m.constants,
                 m.force_row, m.voltage_row, m.clamp_row, ext, self._state, self._hyst_state,
                 self._play_state, self._thresholds, self._slopes, self._mode, self._detector,
                 self.substeps, self.sample_period_s, self._play_state.size > 0, self._stored_diag,
