@@ -8,7 +8,8 @@ two more states, the inductor current ``i_L`` and ``V_s``. `CircuitSimulator` st
 exactly as `StepSimulator` steps the resistor: first-order hold, exact transition and
 energy integrals, and the mode changes located inside the step (a diode's current back at
 zero, ``abs(v_p)`` reaching ``V_s + 2 V_D``, the ring's end, the sensor's wake) to
-``H / 2^LEVELS``, the step then restarting from that instant in the next mode.
+``H / 2^16`` or finer (MIN_EVENT_LEVELS), the step then restarting from that instant in the
+next mode.
 
 Diodes are a forward drop ``V_D`` and an on-resistance ``R_on`` each (SPICE's simplest
 diode; the bridge conducts through two); the ideal diode of the closed forms is
@@ -75,8 +76,18 @@ FloatArray = NDArray[np.float64]
 #: Flows integrated exactly over each step of a circuit model, in this order (the first
 #: three are `ENERGY_FLOWS`).
 CIRCUIT_FLOWS: tuple[str, ...] = ('mechanical_net', 'electrical', 'damping', 'dc_load', 'diodes', 'switch')
-#: Bisection depth of an event inside a sub-step ``H``: located to ``H / 2^LEVELS`` (60 ps at 1 kHz).
-LEVELS = 24
+#: An event is located inside a sub-step ``H`` by bisection to ``H / 2^levels``: to at least
+#: ``H / 2^MIN_EVENT_LEVELS`` (15 ns at 1 kHz, against the 7 us of the bridge's closing
+#: transient, the fastest thing in these circuits) and to ``2^-EVENT_LEVELS_BELOW_RING`` of a
+#: ring's scan block (1e-5 of its period at RING_BLOCKS_PARALLEL). Each level below costs every
+#: event a propagation more, and as much again walking back onto the block grid. Measured
+#: against ``H / 2^24``, 60 s class C road: SECE 26 % faster and the bridge 20 %; every
+#: circuit's powers within 1e-4 (the peak detector, on a force nudged by rounding, fires a
+#: few rings a sample apart), energy balances as they were.
+MIN_EVENT_LEVELS = 16
+EVENT_LEVELS_BELOW_RING = 8
+#: The finest scan a ring may need (``H / 2^20``); a shorter ring is refused.
+MAX_RING_LEVEL = 20
 #: How far past its threshold a diode's voltage must go to start or stop conducting [V].
 DIODE_TOLERANCE_V = 1e-9
 #: How far inside its clamp ``v_p`` must go for the bridge beside a parallel ring to block once
@@ -463,8 +474,23 @@ class CircuitSimulator:
         self.sample_period_s = float(sample_period_s)
         self.substeps = substeps
         sub_s = self.sample_period_s / substeps
+        # rings are scanned in blocks of at most an eighth of their period, so that a ring
+        # that starts and ends inside one sub-step is still seen to end
+        hysteresis = model.outputs.hysteresis.n_operators > 0
+        blocks = RING_BLOCKS_LINEAR
+        if hysteresis:
+            blocks = RING_BLOCKS_PARALLEL if model.params.circuit == 'sshi_parallel' else RING_BLOCKS
+        rings = model.params.circuit != 'bridge'
+        ring_level = max(0, math.ceil(math.log2(sub_s / (model.ring_period_s / blocks)))) if rings else 0
+        if ring_level > MAX_RING_LEVEL:
+            msg = (
+                f'inversion_inductance_h = {model.params.inversion_inductance_h!r} H rings in '
+                f'{model.ring_period_s:.3g} s, too short to resolve in a step of {sub_s:g} s'
+            )
+            raise ParameterError(msg)
+        levels = max(MIN_EVENT_LEVELS, ring_level + EVENT_LEVELS_BELOW_RING)
         tables = [
-            _cached_level_tables(system, weights, charge, sub_s, LEVELS)
+            _cached_level_tables(system, weights, charge, sub_s, levels)
             for system, weights, charge in zip(model.systems, model.flow_weights, model.charge_rows, strict=True)
         ]
         # the kernel reads the transitions by column (see `_kernels._propagate`)
@@ -472,19 +498,6 @@ class CircuitSimulator:
         self._charge = np.ascontiguousarray(np.array([t[1] for t in tables]))
         self._forms = np.ascontiguousarray(np.array([t[2] for t in tables]))
         self._active = np.any(self._forms != 0.0, axis=(1, 3, 4))  # by mode and flow
-        # rings are scanned in blocks of at most an eighth of their period, so that a ring
-        # that starts and ends inside one sub-step is still seen to end
-        hysteresis = model.outputs.hysteresis.n_operators > 0
-        blocks = RING_BLOCKS_LINEAR
-        if hysteresis:
-            blocks = RING_BLOCKS_PARALLEL if model.params.circuit == 'sshi_parallel' else RING_BLOCKS
-        ring_level = max(0, math.ceil(math.log2(sub_s / (model.ring_period_s / blocks))))
-        if ring_level > LEVELS - 4:
-            msg = (
-                f'inversion_inductance_h = {model.params.inversion_inductance_h!r} H rings in '
-                f'{model.ring_period_s:.3g} s, too short to resolve in a step of {sub_s:g} s'
-            )
-            raise ParameterError(msg)
         cond_level = COND_LEVEL if hysteresis else 0
         beside = [max(ring_level, cond_level)] * (len(model.systems) - 5)  # the parallel ring's modes 5-8
         self._scan = np.array([0, cond_level, cond_level, ring_level, ring_level, *beside], dtype=np.int64)
