@@ -21,6 +21,7 @@ from rosbags.typesys import Stores, get_typestore
 from piezo_bench.bag import read_frame_topics
 from piezo_bench.bench.runner import BenchError, BenchRunner
 from piezo_bench.bench.scenario import RunConfig
+from piezo_bench.core.params import CircuitParams
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -80,6 +81,15 @@ def test_a_core_parameter_is_named_by_the_option_that_sets_it() -> None:
     args = parser.parse_args(['identify', 'run_bag', '--operators', '0'])
     message = _as_typed('n_operators must be an integer in [1, 10], got 0', args, _long_options(parser))
     assert message == '--operators must be an integer in [1, 10], got 0'
+
+
+@pytest.mark.parametrize('circuit', ['bridge', 'sshi_parallel', 'sshi_series', 'sece'])
+def test_the_command_lines_circuit_defaults_are_the_cores_to_the_bit(circuit: str) -> None:
+    """``--storage-uf 100`` is CircuitParams' 100e-6 F, not an ulp off it: a bench run and an
+    in-process engine given the core's defaults must run the same circuit."""
+    for dc_load, options in (('resistor', {}), ('sensor', {'sensor_node': True})):
+        given = RunConfig(scenario='road', circuit=circuit, **options).circuit_params()  # type: ignore[arg-type]
+        assert given == CircuitParams(circuit=circuit, dc_load=dc_load)
 
 
 def test_a_run_that_went_well_leaves_no_log_folder(ros_env: dict[str, str], tmp_path: Path) -> None:

@@ -145,14 +145,16 @@ class RunConfig:
             msg = f'give one DC load, not {" and ".join(dc_loads)}'
             raise ParameterError(msg)
         dc_load = 'battery' if self.battery_v is not None else 'sensor' if self.sensor_node else 'resistor'
+        # divided, not multiplied by 1e-6 / 1e-3: 100 uF is then 100e-6 F to the bit, as the core's own
+        # default (100 * 1e-6 is an ulp below), so a bench run and the in-process engines agree bit for bit
         return CircuitParams(
             circuit=self.circuit,
-            storage_f=self.storage_uf * 1e-6,
+            storage_f=self.storage_uf / 1e6,
             dc_load=dc_load,
             battery_v=self.battery_v or 0.0,
             dc_load_ohm=(self.dc_load_kohm * 1e3) if self.dc_load_kohm is not None else CircuitParams.dc_load_ohm,
             gamma=self.gamma,
-            inversion_inductance_h=self.inversion_inductance_mh * 1e-3,
+            inversion_inductance_h=self.inversion_inductance_mh / 1e3,
             diode_drop_v=self.diode_drop_v,
             conversion_efficiency=self.conversion_efficiency,
             min_swing_n=self.min_swing_n,
