@@ -210,9 +210,41 @@ def test_the_sensor_nodes_wakes_and_quiescent_draw_are_the_energy_it_took() -> N
     assert wakes > 10
     drawn = summary['energy_balance']['dc_load_J']  # type: ignore[index]
     v_s = result.signals['storage_voltage']
-    quiescent = circuit.sensor_quiescent_a * float(np.sum(0.5 * (v_s[1:] + v_s[:-1]))) * H
+    # an empty C_s at the start: the node runs from its first wake on (and V_s stays up then)
+    first = int(np.flatnonzero(result.signals['sensor_wakes'])[0])
+    assert float(np.min(v_s[first:])) > 1.0
+    quiescent = circuit.sensor_quiescent_a * float(np.sum(0.5 * (v_s[first + 1 :] + v_s[first:-1]))) * H
     assert drawn == pytest.approx(wakes * circuit.sensor_burst_j + quiescent, rel=1e-3)
     assert float(np.max(v_s)) <= circuit.sensor_on_v + 1e-6  # it wakes the instant V_s reaches V_on
+
+
+@pytest.mark.parametrize('name', INTERFACE)
+def test_the_sensor_node_browns_out_on_an_empty_storage_instead_of_drawing_it_negative(name: str) -> None:
+    """A quiescent current cannot flow out of an empty capacitor: at V_s = 0 the node stops
+    drawing, until it wakes again at V_on."""
+    # no force on the stack: the node lives on its charge, C_s V_0 / I_q = 0.5 s, and takes all of it
+    v0 = 0.01
+    params = CircuitParams(circuit=name, dc_load='sensor', initial_storage_v=v0)
+    frame = CircuitSimulator(build_circuit_model(build_force_driven_model(LINEAR, 0.0), params), H).advance(
+        np.zeros((1000, 1))
+    )
+    v_s = frame.storage_voltage
+    t_empty = params.storage_f * v0 / params.sensor_quiescent_a
+    drained = np.arange(v_s.size) * H
+    np.testing.assert_allclose(
+        v_s[drained < t_empty],
+        v0 - params.sensor_quiescent_a * drained[drained < t_empty] / params.storage_f,
+        atol=1e-12,
+    )
+    assert float(np.min(v_s)) > -1e-9
+    assert float(np.ptp(v_s[drained > t_empty + H])) < 1e-15  # empty, and no more drawn
+    assert float(np.sum(frame.energy[:, 3])) == pytest.approx(0.5 * params.storage_f * v0**2, rel=1e-6)
+    # road A at walking pace harvests less than the node draws: from empty it never runs
+    road = RoadParams(road_class='A', speed_m_per_s=5.0 / 3.6)
+    empty = simulate_road(road=road, duration_s=10.0, circuit=CircuitParams(circuit=name, dc_load='sensor'))
+    assert empty.circuit is not None
+    assert empty.circuit['P_dc_load_W'] == 0.0
+    assert float(np.min(empty.signals['storage_voltage'])) >= 0.0
 
 
 def test_halving_the_step_changes_no_circuits_power_by_half_a_percent() -> None:

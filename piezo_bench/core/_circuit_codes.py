@@ -2,6 +2,7 @@
 the compiled kernels read them alike). See `_kernels`' interface-circuits section."""
 
 __all__ = [
+    'ACTION_BROWNOUT',
     'ACTION_BURST',
     'ACTION_DUMP',
     'ACTION_DUMP_CONDUCTING_NEG',
@@ -15,6 +16,7 @@ __all__ = [
     'CC_KIND',
     'CC_MIN_SWING',
     'CC_STORAGE_F',
+    'CC_SUPPLY',
     'KIND_BRIDGE',
     'KIND_SECE',
     'KIND_SSHI_PARALLEL',
@@ -29,7 +31,10 @@ ACTION_DUMP = -4  # a lossless discharge to v_p = 0 (SSHI with gamma = 0): the s
 # bridge goes on conducting (mode 1 / 2) instead of blocking (mode 0)
 ACTION_DUMP_CONDUCTING_POS = -5
 ACTION_DUMP_CONDUCTING_NEG = -6
+# the sensor node's storage is empty: it browns out and draws nothing until it wakes again
+ACTION_BROWNOUT = -7
 #: ``circuit_constants`` layout (float64 array handed to the kernel).
-CC_INDUCTANCE, CC_EFFICIENCY, CC_STORAGE_F, CC_BURST_J, CC_BATTERY, CC_MIN_SWING, CC_KIND = range(7)
+#: ``CC_SUPPLY``: the index of the sensor node's supply state (1 running, 0 browned out), -1 none.
+CC_INDUCTANCE, CC_EFFICIENCY, CC_STORAGE_F, CC_BURST_J, CC_BATTERY, CC_MIN_SWING, CC_KIND, CC_SUPPLY = range(8)
 #: ``CC_KIND`` values: how a switching instant starts a ring.
 KIND_BRIDGE, KIND_SSHI_PARALLEL, KIND_SSHI_SERIES, KIND_SECE = range(4)

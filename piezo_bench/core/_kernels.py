@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from ._circuit_codes import (
+    ACTION_BROWNOUT,
     ACTION_BURST,
     ACTION_DUMP,
     ACTION_DUMP_CONDUCTING_NEG,
@@ -32,6 +33,7 @@ from ._circuit_codes import (
     CC_KIND,
     CC_MIN_SWING,
     CC_STORAGE_F,
+    CC_SUPPLY,
     KIND_BRIDGE,
     KIND_SSHI_PARALLEL,
     KIND_SSHI_SERIES,
@@ -319,16 +321,18 @@ def _steps(
 # --- interface circuits (MODEL.md section 8): piecewise-linear modes, events located exactly ---
 #
 # A circuit model has modes (diodes off / conducting, inductor ring); in each the plant and
-# the circuit are one linear FOH system over ``z = [s, i_L, V_s, u_known, 1, v_h, du_known,
-# 0, dv_h]``. ``phi_t[m, l]``, ``charge[m, l]`` and ``forms[m, l]`` are the exact transition
-# (transposed: ``phi_t[m, l, c]`` is its column ``c``),
-# terminal-charge row and energy forms of mode ``m`` over ``H / 2^l`` (``H`` one sub-step).
+# the circuit are one linear FOH system over ``z = [s, (supply), i_L, V_s, u_known, 1, v_h,
+# du_known, 0, dv_h]`` (the sensor node's supply state, 1 while it runs, with that DC load
+# only). ``phi_t[m, l]``, ``charge[m, l]`` and ``forms[m, l]`` are the exact transition
+# (transposed: ``phi_t[m, l, c]`` is its column ``c``), terminal-charge row and energy forms
+# of mode ``m`` over ``H / 2^l`` (``H`` one sub-step).
 # A mode's guards are rows over ``z``; a guard is crossed where its value becomes > 0, which
 # is located to ``H / 2^L`` by bisection on these binary steps, and the step restarts there
 # in the next mode. Guard actions: >= 0 the next mode; ACTION_TRANSFER (SECE: the inductor's
 # energy goes to storage, then mode 0); ACTION_DUMP (a ring's end: the switch takes what is left
 # in the inductor, then mode 0, or 1 / 2 with the bridge conducting); ACTION_BURST (the sensor
-# node wakes).
+# node wakes, and runs if it had browned out); ACTION_BROWNOUT (its storage is empty: it stops
+# drawing, its supply state ``z[constants[CC_SUPPLY]]`` at 0).
 
 #: After the bridge closes (or the sensor drains the storage under it) the segments start at
 #: ``H / 2^REFINE_LEVEL`` and double every REFINE_SEGMENTS segments, up to the mode's own
@@ -548,7 +552,15 @@ def _apply_action(
         z[i_l] = 0.0
         e[i_l] = 0.0
         return 0
-    # ACTION_BURST: the sensor node wakes and spends E_burst from C_s
+    i_supply = int(constants[CC_SUPPLY])
+    if action == ACTION_BROWNOUT:  # C_s is empty: the sensor node stops drawing its quiescent current
+        z[i_supply] = 0.0
+        e[i_supply] = 0.0
+        return -1
+    # ACTION_BURST: the sensor node wakes (running again if it had browned out) and spends
+    # E_burst from C_s
+    z[i_supply] = 1.0
+    e[i_supply] = 0.0
     v_old = z[i_vs]
     v_new = math.sqrt(max(v_old * v_old - 2.0 * constants[CC_BURST_J] / constants[CC_STORAGE_F], 0.0))
     z[i_vs] = v_new
@@ -717,7 +729,8 @@ def _circuit_steps(
 ) -> None:
     """`run_circuit_steps`' loop, with its scratch arrays: ``vectors`` the seven state vectors of
     a segment's walk (``z0 z z_seg e zb eb ztmp``), ``guarded[m]`` whether mode ``m`` has a guard
-    to watch (the off mode of SECE and of the series SSHI has none but the sensor node's wake),
+    to watch (the off mode of SECE and of the series SSHI has none but the sensor node's wake
+    and brown-out),
     ``carries[m]`` whether current can flow through the terminals in mode ``m`` (its charge rows
     are not all zero), the rest as named there."""
     ns = state.size

@@ -4,7 +4,8 @@ The circuit sits on ``(v_p, i_p)``, after the hysteresis element, and ends in a 
 capacitor ``C_s`` at ``V_s`` drained by a DC load. Every circuit is piecewise linear: in
 each *mode* (diodes off, bridge conducting one way or the other, the inductor ring of an
 SSHI inversion or a SECE extraction) the plant and the circuit are one linear system with
-two more states, the inductor current ``i_L`` and ``V_s``. `CircuitSimulator` steps it as
+two more states, the inductor current ``i_L`` and ``V_s`` (three with the sensor node: its
+supply, 1 while it runs, before them). `CircuitSimulator` steps it as
 exactly as `StepSimulator` steps the resistor: first-order hold, exact transition and
 energy integrals, and the mode changes located inside the step (a diode's current back at
 zero, ``abs(v_p)`` reaching ``V_s + 2 V_D``, the ring's end, the sensor's wake) to
@@ -35,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._circuit_codes import (
+    ACTION_BROWNOUT,
     ACTION_BURST,
     ACTION_DUMP,
     ACTION_DUMP_CONDUCTING_NEG,
@@ -48,6 +50,7 @@ from ._circuit_codes import (
     CC_KIND,
     CC_MIN_SWING,
     CC_STORAGE_F,
+    CC_SUPPLY,
     KIND_BRIDGE,
     KIND_SECE,
     KIND_SSHI_PARALLEL,
@@ -81,9 +84,10 @@ CIRCUIT_FLOWS: tuple[str, ...] = ('mechanical_net', 'electrical', 'damping', 'dc
 #: transient, the fastest thing in these circuits) and to ``2^-EVENT_LEVELS_BELOW_RING`` of a
 #: ring's scan block (1e-5 of its period at RING_BLOCKS_PARALLEL). Each level below costs every
 #: event a propagation more, and as much again walking back onto the block grid. Measured
-#: against ``H / 2^24``, 60 s class C road: SECE 26 % faster and the bridge 20 %; every
-#: circuit's powers within 1e-4 (the peak detector, on a force nudged by rounding, fires a
-#: few rings a sample apart), energy balances as they were.
+#: against ``H / 2^24``, 60 s class C road: SECE 26 % faster and the bridge 20 %; powers
+#: within 8e-5 on roads C and E and the UTM, energy balances as they were. (On road A at
+#: 5 km/h the parallel SSHI's power moves 1.2 %, as much as between depths 20, 22, 24 and 26:
+#: the peak detector, on a force nudged by rounding, fires rings a sample apart.)
 MIN_EVENT_LEVELS = 16
 EVENT_LEVELS_BELOW_RING = 8
 #: The finest scan a ring may need (``H / 2^20``); a shorter ring is refused.
@@ -93,6 +97,9 @@ DIODE_TOLERANCE_V = 1e-9
 #: How far inside its clamp ``v_p`` must go for the bridge beside a parallel ring to block once
 #: a sub-step has had its count of events (the kernels' MAX_EVENTS_PER_SUBSTEP) [V].
 HELD_BRIDGE_TOLERANCE_V = 1e-3
+#: The sensor node's brown-out guard is moved this far out of reach while the node is off [V]
+#: (above any V_s; small enough that ``offset - V_s`` keeps V_s to 1e-13 V).
+BROWNOUT_GUARD_OFFSET_V = 1e3
 #: The hysteresis voltage is solved once per block, linear in between; blocks are shorter
 #: where charge moves fast: a ring in RING_BLOCKS blocks per period, a conducting bridge in
 #: H / 2^COND_LEVEL. Measured, 60 s class C road and 10 s UTM sine 1 kN 2 Hz: the stack's
@@ -143,8 +150,8 @@ def inversion_resistance_ohm(gamma: float, inductance_h: float, capacitance_f: f
 class CircuitModel:
     """A plant closed by a circuit: one `FohSystem` per mode over the same state.
 
-    States: the plant's, then ``i_L`` and ``V_s``; inputs: the plant's known inputs, a
-    constant 1 (diode drops, quiescent current) and ``v_h``. ``outputs`` is a
+    States: the plant's, then (the sensor node only) its supply, then ``i_L`` and ``V_s``;
+    inputs: the plant's known inputs, a constant 1 (diode drops, thresholds) and ``v_h``. ``outputs`` is a
     `CoupledModel` for the mode-independent outputs (its ``current`` row is not used:
     ``current_rows[mode]`` is).
     """
@@ -174,9 +181,11 @@ def build_circuit_model(plant: CoupledModel, params: CircuitParams) -> CircuitMo
     stack: TransducerParams = plant.transducer
     sys0 = plant.system
     ns, nk = sys0.n_states, len(plant.known_names)
-    nsh, nuh = ns + 2, nk + 2
+    sensor = params.dc_load == 'sensor'
+    nsh, nuh = ns + (3 if sensor else 2), nk + 2  # the sensor node's supply state before i_L
     nz = nsh + 2 * nuh
-    i_l, i_vs, i_one, i_vh = ns, ns + 1, nsh + nk, nsh + nk + 1
+    i_l, i_vs, i_one, i_vh = nsh - 2, nsh - 1, nsh + nk, nsh + nk + 1
+    i_supply = ns  # (sensor node only)
     i_vt = plant.state_index('internal_voltage')
 
     def unit(i: int) -> FloatArray:
@@ -248,8 +257,8 @@ def build_circuit_model(plant: CoupledModel, params: CircuitParams) -> CircuitMo
             modes.append((i_ring + port, rect, v - r_inv * i_ring))
     if params.dc_load == 'resistor':
         drain = unit(i_vs) / params.dc_load_ohm
-    elif params.dc_load == 'sensor':
-        drain = params.sensor_quiescent_a * unit(i_one)
+    elif sensor:  # while it runs (its supply state at 1)
+        drain = params.sensor_quiescent_a * unit(i_supply)
     else:
         drain = zero
     mech = remap_matrix(plant.energy_weights[0])
@@ -267,7 +276,7 @@ def build_circuit_model(plant: CoupledModel, params: CircuitParams) -> CircuitMo
         elif params.dc_load == 'resistor':
             dc = np.outer(unit(i_vs), unit(i_vs)) / params.dc_load_ohm
         else:
-            dc = params.sensor_quiescent_a * sym(unit(i_vs), unit(i_one))
+            dc = params.sensor_quiescent_a * sym(unit(i_vs), unit(i_supply))
         conducting = m in (1, 2) or m in RING_CONDUCTING or (kind == KIND_SSHI_SERIES and m in (3, 4))
         diodes = (
             2.0 * params.diode_drop_v * sym(unit(i_one), rect) + 2.0 * r_on * np.outer(rect, rect)
@@ -280,7 +289,7 @@ def build_circuit_model(plant: CoupledModel, params: CircuitParams) -> CircuitMo
         currents.append(current)
         rectified.append(rect)
     # guards (crossed where > 0) and what crossing them does
-    n_guards = 4
+    n_guards = 5 if sensor else 4
     guards = np.zeros((len(modes), n_guards, nz))
     actions = np.full((len(modes), n_guards), ACTION_NONE, dtype=np.int64)
 
@@ -314,11 +323,15 @@ def build_circuit_model(plant: CoupledModel, params: CircuitParams) -> CircuitMo
             guard(both, 1, guards[bridge_mode, 0], ring_mode)  # the bridge blocks again
             wider = guards[bridge_mode, 0] - (HELD_BRIDGE_TOLERANCE_V - DIODE_TOLERANCE_V) * unit(i_one)
             guard(both, 2, wider, ring_mode)  # ... past the count of events (see the kernels)
-    if params.dc_load == 'sensor':
+    if sensor:
         wake = unit(i_vs) - params.sensor_on_v * unit(i_one)
+        # C_s empty (V_s below 0) while the node runs; never crossed while it is browned out
+        empty = -unit(i_vs) + BROWNOUT_GUARD_OFFSET_V * (unit(i_supply) - unit(i_one))
         for m in range(len(modes)):
             guard(m, 3, wake, ACTION_BURST)
-    constants = np.zeros(7)
+            guard(m, 4, empty, ACTION_BROWNOUT)
+    constants = np.zeros(8)
+    constants[CC_SUPPLY] = i_supply if sensor else -1
     constants[CC_INDUCTANCE] = ind
     constants[CC_EFFICIENCY] = params.conversion_efficiency if kind == KIND_SECE else 0.0
     constants[CC_STORAGE_F] = params.storage_f
@@ -328,12 +341,19 @@ def build_circuit_model(plant: CoupledModel, params: CircuitParams) -> CircuitMo
     constants[CC_KIND] = kind
     outputs = CoupledModel(
         system=systems[0],
-        state_names=(*plant.state_names, 'inductor_current', 'storage_voltage'),
+        state_names=(
+            *plant.state_names,
+            *(('sensor_supply',) if sensor else ()),
+            'inductor_current',
+            'storage_voltage',
+        ),
         known_names=(*plant.known_names, 'one'),
         output_rows={**{name: remap(row) for name, row in plant.output_rows.items()}, 'voltage': v},
         energy_weights=weights[0][:3],
         charge_row=charges[0],
-        initial_state_map=np.vstack([np.hstack([plant.initial_state_map, np.zeros((ns, 1))]), np.zeros((2, nk + 1))]),
+        initial_state_map=np.vstack(
+            [np.hstack([plant.initial_state_map, np.zeros((ns, 1))]), np.zeros((nsh - ns, nk + 1))]
+        ),
         transducer=stack,
         conductance_s=0.0,
     )
@@ -495,6 +515,10 @@ class CircuitSimulator:
         ]
         # the kernel reads the transitions by column (see `_kernels._propagate`)
         self._phi_t = np.ascontiguousarray(np.array([t[0] for t in tables]).transpose(0, 1, 3, 2))
+        supply = int(model.constants[CC_SUPPLY])
+        if supply >= 0:  # the sensor node's supply state does not move: its row exactly (expm's is not)
+            self._phi_t[:, :, :, supply] = 0.0
+            self._phi_t[:, :, supply, supply] = 1.0
         self._charge = np.ascontiguousarray(np.array([t[1] for t in tables]))
         self._forms = np.ascontiguousarray(np.array([t[2] for t in tables]))
         self._active = np.any(self._forms != 0.0, axis=(1, 3, 4))  # by mode and flow
@@ -543,6 +567,9 @@ class CircuitSimulator:
         if self._last_known is None and n > 0:
             self._state[:] = outputs.initial_state_map @ known[0]
             self._state[-1] = self.model.initial_storage_v
+            supply = int(self.model.constants[CC_SUPPLY])
+            if supply >= 0:  # the sensor node runs if it starts with a charge, else from its first wake
+                self._state[supply] = 1.0 if self.model.initial_storage_v > 0.0 else 0.0
             states[0] = self._state
             hyst[0] = self._hyst_state
             stored[0] = float(self._stored_diag @ self._state**2)

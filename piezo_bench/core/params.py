@@ -168,7 +168,9 @@ class CircuitParams:
 
     ``resistive`` uses ``resistance_ohm`` only; the others use the storage, the DC load
     (``dc_load``: ``battery`` held at ``battery_v``, ``resistor`` ``dc_load_ohm``, or the
-    ``sensor`` node) and the non-idealities they name.
+    ``sensor`` node) and the non-idealities they name. The sensor node draws its quiescent
+    current while it runs: from the start if ``C_s`` starts charged, else from its first
+    wake; an empty ``C_s`` browns it out until it wakes again.
     """
 
     circuit: str = 'resistive'
