@@ -840,26 +840,22 @@ def _circuit_steps(
                 if held:
                     dv = 0.0
                     vh_next = vh
-                if has_hysteresis and aligned and held:
-                    seg_level = levels - j
-                    z[i_dvh] = 0.0
-                    _propagate(phi_t, mode, seg_level, z, zb, ns, sub_s / (1 << seg_level))
-                    whole = not check or _first_crossed(guards, actions, mode, zb, n_check, skip) < 0
-                elif has_hysteresis and aligned:  # one block: its charge row is in the table
+                if has_hysteresis and aligned:  # one block: its charge row is in the table
                     seg_level = levels - j
                     seg_s = sub_s / (1 << seg_level)
-                    slope = charge[mode, seg_level, i_dvh] / seg_s
                     z[i_dvh] = 0.0
                     q_base = _dot3(charge, mode, seg_level, z)
                     # the block's end is affine in the slope of v_h: zb(dv) = zb(0) + dv phi_t[dv_h]
                     _propagate(phi_t, mode, seg_level, z, zb, ns, seg_s)
-                    pref = _preferred_vh(hyst, rows, mode, zb, vh)  # (mode 0: v_t does not depend on v_h)
-                    vh_next = solve_play_voltage_into(
-                        play_state, thresholds, slopes, slope, qp + q_base - slope * vh, pref, kinks, g_scratch
-                    )
-                    dv = (vh_next - vh) / seg_s
-                    for a in range(nz):
-                        zb[a] += dv * phi_t[mode, seg_level, i_dvh, a]
+                    if not held:
+                        slope = charge[mode, seg_level, i_dvh] / seg_s
+                        pref = _preferred_vh(hyst, rows, mode, zb, vh)  # (mode 0: v_t does not depend on v_h)
+                        vh_next = solve_play_voltage_into(
+                            play_state, thresholds, slopes, slope, qp + q_base - slope * vh, pref, kinks, g_scratch
+                        )
+                        dv = (vh_next - vh) / seg_s
+                        for a in range(nz):
+                            zb[a] += dv * phi_t[mode, seg_level, i_dvh, a]
                     z[i_dvh] = dv
                     whole = not check or _first_crossed(guards, actions, mode, zb, n_check, skip) < 0
                 if whole:
