@@ -98,7 +98,8 @@ DIODE_TOLERANCE_V = 1e-9
 #: a sub-step has had its count of events (the kernels' MAX_EVENTS_PER_SUBSTEP) [V].
 HELD_BRIDGE_TOLERANCE_V = 1e-3
 #: The sensor node's brown-out guard is moved this far out of reach while the node is off [V]
-#: (above any V_s; small enough that ``offset - V_s`` keeps V_s to 1e-13 V).
+#: (any positive value does: nothing drains V_s below 0 then; a small one keeps ``offset - V_s``
+#: to 1e-13 V).
 BROWNOUT_GUARD_OFFSET_V = 1e3
 #: The hysteresis voltage is solved once per block, linear in between; blocks are shorter
 #: where charge moves fast: a ring in RING_BLOCKS blocks per period, a conducting bridge in
@@ -515,10 +516,10 @@ class CircuitSimulator:
         ]
         # the kernel reads the transitions by column (see `_kernels._propagate`)
         self._phi_t = np.ascontiguousarray(np.array([t[0] for t in tables]).transpose(0, 1, 3, 2))
-        supply = int(model.constants[CC_SUPPLY])
-        if supply >= 0:  # the sensor node's supply state does not move: its row exactly (expm's is not)
-            self._phi_t[:, :, :, supply] = 0.0
-            self._phi_t[:, :, supply, supply] = 1.0
+        self._supply = int(model.constants[CC_SUPPLY])  # the sensor node's supply state, -1 none
+        if self._supply >= 0:  # it does not move: its row exactly (expm's is not)
+            self._phi_t[:, :, :, self._supply] = 0.0
+            self._phi_t[:, :, self._supply, self._supply] = 1.0
         self._charge = np.ascontiguousarray(np.array([t[1] for t in tables]))
         self._forms = np.ascontiguousarray(np.array([t[2] for t in tables]))
         self._active = np.any(self._forms != 0.0, axis=(1, 3, 4))  # by mode and flow
@@ -567,9 +568,8 @@ class CircuitSimulator:
         if self._last_known is None and n > 0:
             self._state[:] = outputs.initial_state_map @ known[0]
             self._state[-1] = self.model.initial_storage_v
-            supply = int(self.model.constants[CC_SUPPLY])
-            if supply >= 0:  # the sensor node runs if it starts with a charge, else from its first wake
-                self._state[supply] = 1.0 if self.model.initial_storage_v > 0.0 else 0.0
+            if self._supply >= 0:  # the sensor node runs if it starts with a charge, else from its first wake
+                self._state[self._supply] = 1.0 if self.model.initial_storage_v > 0.0 else 0.0
             states[0] = self._state
             hyst[0] = self._hyst_state
             stored[0] = float(self._stored_diag @ self._state**2)
