@@ -359,6 +359,9 @@ MAX_EVENTS_PER_SUBSTEP = 64
 PAST_COUNT_BLOCK_GUARD = 2
 #: The actions that end a ring.
 RING_ENDS = (ACTION_DUMP, ACTION_TRANSFER, ACTION_DUMP_CONDUCTING_POS, ACTION_DUMP_CONDUCTING_NEG)
+#: An operator within this of the edge of its dead band moves with ``v_h`` [V] (`_engaged`): the
+#: edge is where the last update put it, ``v_h -+ r_j`` in floating point.
+ENGAGED_TOLERANCE_V = 1e-9
 
 
 @njit(cache=True, inline='always')
@@ -413,24 +416,33 @@ def _first_crossed(guards: np.ndarray, actions: np.ndarray, m: int, z: np.ndarra
 
 
 @njit(cache=True, inline='always')
-def _propagate(phi_t: np.ndarray, m: int, lv: int, z: np.ndarray, z_out: np.ndarray, ns: int, dt: float) -> None:
-    """``z_out = phi_t[m, lv]^T z``: one exact block of mode ``m`` at level ``lv``, ``dt`` long.
+def _propagate(
+    phi_t: np.ndarray, t: int, lv: int, z: np.ndarray, z_out: np.ndarray, ns: int, dt: float, i_vh: int
+) -> None:
+    """``z_out = phi_t[t, lv]^T z``: one exact block of table ``t`` at level ``lv``, ``dt`` long.
 
     Only the ``ns`` plant rows are multiplied out: the inputs' rows are first-order holds,
     ``u + dt du`` for the known inputs and ``v_h`` and ``du`` for their slopes. The columns
     are added one by one, so the ``ns`` sums are independent (they vectorise) and each is
-    added in the order of ``z``, as a row's dot product would be: the same bits."""
+    added in the order of ``z``, as a row's dot product would be: the same bits. In a table
+    with the element's voltage as a state (``i_vh >= 0``, see `_circuit_steps`) its row is
+    multiplied out too."""
     nz = z.size
     for a in range(ns):
         z_out[a] = 0.0
     for b in range(nz):
         zb = z[b]
         for a in range(ns):
-            z_out[a] += phi_t[m, lv, b, a] * zb
+            z_out[a] += phi_t[t, lv, b, a] * zb
     held = (nz - ns) // 2  # the known inputs and v_h
     for k in range(ns, ns + held):
         z_out[k] = z[k] + dt * z[k + held]
         z_out[k + held] = z[k + held]
+    if i_vh >= 0:
+        acc = 0.0
+        for b in range(nz):
+            acc += phi_t[t, lv, b, i_vh] * z[b]
+        z_out[i_vh] = acc
 
 
 @njit(cache=True, inline='always')
@@ -590,6 +602,39 @@ def _preferred_vh(hyst: np.ndarray, rows: np.ndarray, mode: int, z_end: np.ndarr
 
 
 @njit(cache=True, inline='always')
+def _engaged(play_state: np.ndarray, thresholds: np.ndarray, slopes: np.ndarray, vh: float, d: int) -> int:
+    """The operators that move with ``v_h`` going ``d`` (+1 up, -1 down) from ``vh``, as a bit mask:
+    those at the edge of their dead band on that side (within ENGAGED_TOLERANCE_V), weight > 0."""
+    mask = 0
+    if d == 0:
+        return mask
+    for j in range(play_state.size):
+        if slopes[j] > 0.0 and d * (vh - play_state[j]) >= thresholds[j] - ENGAGED_TOLERANCE_V:
+            mask |= 1 << j
+    return mask
+
+
+@njit(cache=True, inline='always')
+def _next_kink(play_state: np.ndarray, thresholds: np.ndarray, slopes: np.ndarray, mask: int, d: int) -> float:
+    """Where ``v_h`` going ``d`` next engages an operator outside ``mask`` (``d * inf`` if none)."""
+    kink = d * math.inf
+    for j in range(play_state.size):
+        if slopes[j] > 0.0 and not (mask >> j) & 1:
+            edge = play_state[j] + d * thresholds[j]
+            if d * (edge - kink) < 0.0:
+                kink = edge
+    return kink
+
+
+@njit(cache=True, inline='always')
+def _kinked(hyst: np.ndarray, z: np.ndarray) -> bool:
+    """Has ``v_h`` (a state here: ``hyst[9]`` its direction, 0 where it is not) passed its next
+    kink ``hyst[10]`` at ``z``?"""
+    d = hyst[9]
+    return bool(d != 0.0 and d * (z[int(hyst[8])] - hyst[10]) > 0.0)
+
+
+@njit(cache=True, inline='always')
 def _crossed(
     guards: np.ndarray,
     actions: np.ndarray,
@@ -614,10 +659,11 @@ def _crossed(
     reached is corrected to the ``v_h`` slope whose charge balance holds over the walked
     time (the walk is linear in that slope: ``z + (dv - dv_walk) e``), so that an event is
     located where it is in the solution the step then computes, and is never undone by it.
-    ``rows``: the ``v_p`` and ``V_s + 2 V_D`` rows (see `_preferred_vh`).
+    ``rows``: the ``v_p`` and ``V_s + 2 V_D`` rows (see `_preferred_vh`). Where ``v_h`` is a
+    state, its next kink counts as a guard (`_kinked`).
     """
     if hyst[0] == 0.0:
-        return _first_crossed(guards, actions, m, zb, n_check, skip) >= 0
+        return _first_crossed(guards, actions, m, zb, n_check, skip) >= 0 or _kinked(hyst, zb)
     vh, qp, dv_walk, walked_s, q, qe = hyst[1], hyst[2], hyst[3], hyst[4], hyst[5], hyst[6]
     slope = qe / walked_s
     pref = _preferred_vh(hyst, rows, m, zb, vh)
@@ -639,6 +685,8 @@ def run_circuit_steps(
     guards: np.ndarray,
     actions: np.ndarray,
     scan_level: np.ndarray,
+    table_of: np.ndarray,
+    element_dir: np.ndarray,
     constants: np.ndarray,
     force_row: np.ndarray,
     voltage_row: np.ndarray,
@@ -665,22 +713,30 @@ def run_circuit_steps(
 ) -> None:
     """Advance ``known.shape[0] - 1`` sample intervals of a circuit model (see above).
 
-    As `run_steps`, plus: ``mode_state`` the circuit's mode and the fine segments left after a
-    closing (see REFINE_LEVEL), ``detector`` the switching instants' peak detector (``[F_prev,
+    As `run_steps`, plus: ``mode_state`` the circuit's mode, the fine segments left after a
+    closing (see REFINE_LEVEL) and the mask of the operators moving with ``v_h`` where it is a
+    state (see the tables below), ``detector`` the switching instants' peak detector (``[F_prev,
     last nonzero dF, last extremum, its sign (0 none), samples seen]``). At each sample instant
     the detector may start a ring (MODEL.md section 8). ``out_mode`` is the mode at the end of
     each interval, ``out_counts[:, 0]`` the sensor wakes and ``out_counts[:, 1]`` the events
     located in it.
+
+    The tables (``phi_t``, ``charge``, ``forms``, ``active``) are those of mode ``m``'s table
+    ``table_of[m, mask]``. Where ``element_dir[m]`` is not 0 the current through the element has
+    that sign all through mode ``m`` (a conducting bridge, a ring): its voltage ``v_h`` then only
+    moves one way, the operators in ``mask`` with it, and the element is the capacitance
+    ``sum_{j in mask} w_j`` in series; the table has ``v_h`` as a state, and the next operator's
+    engagement (its kink) is an event. Elsewhere ``v_h`` is solved block by block.
     """
     nz = phi_t.shape[2]
     n_kinks = 2 * play_state.size
     _circuit_steps(
-        phi_t, charge, forms, active, guards, actions, scan_level, constants, force_row, voltage_row, clamp_row, known,
-        state, hyst_state, play_state, thresholds, slopes, mode_state, detector, substeps, step_s, has_hysteresis,
-        stored_diag, out_states, out_hyst, out_energy, out_dissipated, out_stored, out_mode, out_counts,
-        np.zeros((7, nz)), np.zeros(forms.shape[2] + 4), np.zeros((nz, nz)), np.zeros(3, dtype=np.int64),
-        np.zeros(9), np.empty((2, nz)), np.empty(n_kinks), np.empty(n_kinks),
-        np.zeros(actions.shape[0], dtype=np.bool_), np.zeros(actions.shape[0], dtype=np.bool_),
+        phi_t, charge, forms, active, guards, actions, scan_level, table_of, element_dir, constants, force_row,
+        voltage_row, clamp_row, known, state, hyst_state, play_state, thresholds, slopes, mode_state, detector,
+        substeps, step_s, has_hysteresis, stored_diag, out_states, out_hyst, out_energy, out_dissipated, out_stored,
+        out_mode, out_counts, np.zeros((7, nz)), np.zeros(forms.shape[2] + 4), np.zeros((nz, nz)),
+        np.zeros(3, dtype=np.int64), np.zeros(11), np.empty((2, nz)), np.empty(n_kinks), np.empty(n_kinks),
+        np.zeros(actions.shape[0], dtype=np.bool_), np.zeros(phi_t.shape[0], dtype=np.bool_),
     )  # fmt: skip
 
 
@@ -693,6 +749,8 @@ def _circuit_steps(
     guards: np.ndarray,
     actions: np.ndarray,
     scan_level: np.ndarray,
+    table_of: np.ndarray,
+    element_dir: np.ndarray,
     constants: np.ndarray,
     force_row: np.ndarray,
     voltage_row: np.ndarray,
@@ -731,7 +789,7 @@ def _circuit_steps(
     a segment's walk (``z0 z z_seg e zb eb ztmp``), ``guarded[m]`` whether mode ``m`` has a guard
     to watch (the off mode of SECE and of the series SSHI has none but the sensor node's wake
     and brown-out),
-    ``carries[m]`` whether current can flow through the terminals in mode ``m`` (its charge rows
+    ``carries[t]`` whether current can flow through the terminals in table ``t`` (its charge rows
     are not all zero), the rest as named there."""
     ns = state.size
     nk = known.shape[1]
@@ -749,17 +807,19 @@ def _circuit_steps(
     z0, z, z_seg, e, zb, eb, ztmp = vectors[0], vectors[1], vectors[2], vectors[3], vectors[4], vectors[5], vectors[6]
     hyst[7] = 1.0 if kind in (KIND_BRIDGE, KIND_SSHI_PARALLEL) else 0.0
     hyst[8] = i_vh
+    hyst[9] = 0.0  # v_h's direction where it is a state (see `_kinked`), its next kink in hyst[10]
     for c in range(nz):
         rows[0, c] = voltage_row[c]
         rows[1, c] = clamp_row[c]
     tick_s = sub_s / total_ticks
     n_guards = actions.shape[1]
-    for m in range(actions.shape[0]):
-        carries[m] = False
+    for t in range(charge.shape[0]):
+        carries[t] = False
         for lv in range(charge.shape[1]):
             for c in range(nz):
-                if charge[m, lv, c] != 0.0:
-                    carries[m] = True
+                if charge[t, lv, c] != 0.0:
+                    carries[t] = True
+    for m in range(actions.shape[0]):
         guarded[m] = False
         for g in range(actions.shape[1]):
             if actions[m, g] != ACTION_NONE:
@@ -768,6 +828,7 @@ def _circuit_steps(
     qp = hyst_state[1]
     mode = int(mode_state[0])
     refine = int(mode_state[1])
+    mask = int(mode_state[2])
     for i in range(known.shape[0] - 1):
         for m in range(nf):
             out_energy[i, m] = 0.0
@@ -802,7 +863,27 @@ def _circuit_steps(
                                     if kind == KIND_SSHI_SERIES:  # the bridge in series must conduct
                                         start = abs(v) > _dot(clamp_row, z0)
                                     if start:
-                                        mode = 3 if v > 0.0 else 4
+                                        ring = 3 if v > 0.0 else 4
+                                        going = element_dir[ring]
+                                        if going != 0:
+                                            # v_h a state in the ring: with no operator at its edge, the
+                                            # element blocks until v_h has crossed its dead band to the
+                                            # nearest edge (at once: no charge moves); where the drive
+                                            # (v_p beyond 0, or beyond the clamp in series) is gone before
+                                            # that, v_h stops there and no current flows: no ring
+                                            edge = _next_kink(play_state, thresholds, slopes, 0, going)
+                                            mask = _engaged(play_state, thresholds, slopes, vh, going)
+                                            floor = _dot(clamp_row, z0) if kind == KIND_SSHI_SERIES else 0.0
+                                            drive = going * v - floor
+                                            if mask == 0 and going * (edge - vh) >= drive:
+                                                vh += going * drive
+                                                start = False
+                                            elif mask == 0:
+                                                vh = edge
+                                                mask = _engaged(play_state, thresholds, slopes, vh, going)
+                                            z0[i_vh] = vh
+                                        if start:
+                                            mode = ring
                         detector[1] = d
                 else:
                     detector[2] = force
@@ -827,7 +908,14 @@ def _circuit_steps(
                     if mode >= 5:
                         n_check = PAST_COUNT_BLOCK_GUARD + 1
                         skip = PAST_COUNT_BLOCK_GUARD - 1
-                check = guarded[mode] and n_check > 0
+                # the mode's table: v_h a state moving d (see `run_circuit_steps`), or solved (d = 0)
+                d = element_dir[mode] if mask != 0 else 0
+                tab = table_of[mode, mask]
+                own = i_vh if d != 0 else -1  # v_h's row multiplied out
+                hyst[9] = d
+                if d != 0:
+                    hyst[10] = _next_kink(play_state, thresholds, slopes, mask, d)
+                check = (guarded[mode] and n_check > 0) or d != 0
                 aligned = (tick & ((np.int64(1) << j) - 1)) == 0 and seg_end - tick == np.int64(1) << j
                 z[i_vh] = vh
                 whole = False  # the tabled block taken whole, nothing crossed in it
@@ -836,33 +924,37 @@ def _circuit_steps(
                 # The element carries no current in this mode (the leads of SECE and of the series
                 # SSHI open) and nothing else sets its voltage (the bridge's blocking, see
                 # `_preferred_vh`): v_h holds, and the segment needs no solve and no trial walk.
-                held = has_hysteresis and not carries[mode] and hyst[7] == 0.0
-                if held:
+                # Where v_h is a state, no solve and no trial walk either.
+                held = has_hysteresis and not carries[tab] and hyst[7] == 0.0
+                unsolved = held or d != 0
+                if unsolved:
                     dv = 0.0
                     vh_next = vh
                 if has_hysteresis and aligned:  # one block: its charge row is in the table
                     seg_level = levels - j
                     seg_s = sub_s / (1 << seg_level)
                     z[i_dvh] = 0.0
-                    q_base = _dot3(charge, mode, seg_level, z)
+                    q_base = _dot3(charge, tab, seg_level, z)
                     # the block's end is affine in the slope of v_h: zb(dv) = zb(0) + dv phi_t[dv_h]
-                    _propagate(phi_t, mode, seg_level, z, zb, ns, seg_s)
-                    if not held:
-                        slope = charge[mode, seg_level, i_dvh] / seg_s
+                    _propagate(phi_t, tab, seg_level, z, zb, ns, seg_s, own)
+                    if not unsolved:
+                        slope = charge[tab, seg_level, i_dvh] / seg_s
                         pref = _preferred_vh(hyst, rows, mode, zb, vh)  # (mode 0: v_t does not depend on v_h)
                         vh_next = solve_play_voltage_into(
                             play_state, thresholds, slopes, slope, qp + q_base - slope * vh, pref, kinks, g_scratch
                         )
                         dv = (vh_next - vh) / seg_s
                         for a in range(nz):
-                            zb[a] += dv * phi_t[mode, seg_level, i_dvh, a]
+                            zb[a] += dv * phi_t[tab, seg_level, i_dvh, a]
                     z[i_dvh] = dv
-                    whole = not check or _first_crossed(guards, actions, mode, zb, n_check, skip) < 0
+                    whole = not check or (
+                        _first_crossed(guards, actions, mode, zb, n_check, skip) < 0 and not _kinked(hyst, zb)
+                    )
                 if whole:
                     _fill(acc, 0.0)
                     # the block's charge: q_base had dv_h's term (the last) at 0, so this is the same sum
-                    acc[nf] += q_base + charge[mode, seg_level, i_dvh] * dv
-                    _gather_energies(forms, active, mode, seg_level, z, gram, gram_key, out_energy, i)
+                    acc[nf] += q_base + charge[tab, seg_level, i_dvh] * dv
+                    _gather_energies(forms, active, tab, seg_level, z, gram, gram_key, out_energy, i)
                     _copy(zb, z)
                     reached = seg_end
                 else:
@@ -871,7 +963,7 @@ def _circuit_steps(
                     _fill(e, 0.0)
                     e[i_dvh] = 1.0
                     _fill(acc, 0.0)
-                    hyst[0] = 1.0 if has_hysteresis and not held else 0.0
+                    hyst[0] = 1.0 if has_hysteresis and not unsolved else 0.0
                     hyst[1] = vh
                     hyst[2] = qp
                     hyst[3] = dv
@@ -882,7 +974,7 @@ def _circuit_steps(
                     # and the same interval walked again with that slope, as the step's solution.
                     walk_end = seg_end
                     for walk in range(2):
-                        trial = has_hysteresis and walk == 0 and not held
+                        trial = has_hysteresis and walk == 0 and not unsolved
                         walk_check = check and walk == 0
                         wt = tick
                         while wt < walk_end:
@@ -897,20 +989,20 @@ def _circuit_steps(
                             for fine in range(lv, levels + 2):
                                 step = min(fine, levels)
                                 block_s = tick_s * (np.int64(1) << (levels - step))
-                                _propagate(phi_t, mode, step, z, zb, ns, block_s)
+                                _propagate(phi_t, tab, step, z, zb, ns, block_s, own)
                                 if trial:
-                                    _propagate(phi_t, mode, step, e, eb, ns, block_s)
+                                    _propagate(phi_t, tab, step, e, eb, ns, block_s, own)
                                 if walk_check and fine <= levels:
                                     hyst[4] = (wt + (np.int64(1) << (levels - step)) - tick) * tick_s
-                                    hyst[5] = acc[nf] + _dot3(charge, mode, step, z)
-                                    hyst[6] = acc[nf + 1] + _dot3(charge, mode, step, e)
+                                    hyst[5] = acc[nf] + _dot3(charge, tab, step, z)
+                                    hyst[6] = acc[nf + 1] + _dot3(charge, tab, step, e)
                                     if _crossed(
                                         guards, actions, mode, zb, eb, hyst, rows, play_state, thresholds, slopes,
                                         kinks, g_scratch, ztmp, n_check, skip,
                                     ):  # fmt: skip
                                         continue  # the crossing is in this block: try its first half
                                 _accumulate(
-                                    forms, active, charge, mode, step, z, e, trial, acc, not trial, gram, gram_key,
+                                    forms, active, charge, tab, step, z, e, trial, acc, not trial, gram, gram_key,
                                     out_energy, i,
                                 )  # fmt: skip
                                 _copy(zb, z)
@@ -939,6 +1031,8 @@ def _circuit_steps(
                         z[i_dvh] = dv
                         _fill(acc, 0.0)
                         walk_end = reached
+                if d != 0:
+                    vh_next = z[i_vh]  # v_h a state: where the segment took it
                 if has_hysteresis:
                     total = 0.0
                     for j2 in range(play_state.size):
@@ -951,7 +1045,8 @@ def _circuit_steps(
                 else:
                     qp += acc[nf]
                 if not whole and (
-                    reached < seg_end or (check and _first_crossed(guards, actions, mode, z, n_check, skip) >= 0)
+                    reached < seg_end
+                    or (check and (_first_crossed(guards, actions, mode, z, n_check, skip) >= 0 or _kinked(hyst, z)))
                 ):
                     g = _first_crossed(guards, actions, mode, z, n_check, skip)
                     if g >= 0:
@@ -961,13 +1056,23 @@ def _circuit_steps(
                             n_events = -1  # a ring's end: what chattered in it is over, count anew
                         if nxt >= 0:
                             mode = nxt
-                        if has_hysteresis and (mode in (1, 2) or mode >= 5 or action == ACTION_BURST):
+                            # v_h a state from here if an operator moves with it (else solved until one does)
+                            mask = _engaged(play_state, thresholds, slopes, vh, element_dir[mode])
+                        if (
+                            has_hysteresis
+                            and element_dir[mode] == 0
+                            and (mode in (1, 2) or mode >= 5 or action == ACTION_BURST)
+                        ):
                             # the bridge has just closed onto the storage (alone, or beside a
                             # parallel ring: modes 5-8), or the storage has just dropped under it:
                             # a fast transient; solve v_h in fine segments first
                             refine = (REFINE_LEVEL + 1) * REFINE_SEGMENTS - 1
+                    elif _kinked(hyst, z):  # v_h has engaged the next operator
+                        mask = _engaged(play_state, thresholds, slopes, vh, d)
                     n_events += 1
                     acc[nf + 3] += 1.0
+                elif mask == 0 and element_dir[mode] != 0:  # v_h solved here: does an operator move with it now?
+                    mask = _engaged(play_state, thresholds, slopes, vh, element_dir[mode])
                 for m in range(nf):
                     out_energy[i, m] += acc[m]
                 wakes += acc[nf + 2]
@@ -994,6 +1099,7 @@ def _circuit_steps(
     hyst_state[1] = qp
     mode_state[0] = mode
     mode_state[1] = refine
+    mode_state[2] = mask
 
 
 @njit(cache=True)

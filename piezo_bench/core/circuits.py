@@ -12,6 +12,12 @@ zero, ``abs(v_p)`` reaching ``V_s + 2 V_D``, the ring's end, the sensor's wake) 
 ``H / 2^16`` or finer (MIN_EVENT_LEVELS), the step then restarting from that instant in the
 next mode.
 
+The hysteresis element's voltage ``v_h`` is solved block by block where nothing fixes the
+sign of its current (the leads open, the bridge blocking); where the mode does (a conducting
+bridge, a ring) ``v_h`` moves one way and the element is exactly a capacitor, the sum of the
+weights of the play operators at their edges: ``v_h`` is then one more state, and an operator
+engaging one more event (RING_BLOCKS_ELEMENT).
+
 Diodes are a forward drop ``V_D`` and an on-resistance ``R_on`` each (SPICE's simplest
 diode; the bridge conducts through two); the ideal diode of the closed forms is
 ``R_on -> 0``: 1 Ohm against the stack's ``1 / (omega C_F)`` of 22 kOhm at 2 Hz. In the
@@ -116,6 +122,18 @@ RING_BLOCKS = 256.0
 RING_BLOCKS_PARALLEL = 512.0
 COND_LEVEL = 5
 RING_BLOCKS_LINEAR = 8.0
+#: Where the current through the hysteresis element keeps one sign all through a mode (a
+#: conducting bridge, a ring: ELEMENT_DIRECTIONS), ``v_h`` moves one way, and the operators at
+#: their edges with it: the element is then exactly the capacitance ``sum_j w_j`` of those
+#: operators, and ``v_h`` one more state of the mode's linear system, with no v_h to solve and
+#: no blocks to solve it in. An operator engaging is an event (a kink of the element), its
+#: table that of the new set of operators. A ring is then scanned in RING_BLOCKS_ELEMENT
+#: blocks a period (of ``L_inv`` with ``C_F``; the element's capacitance in series shortens
+#: it, to half with ``w_1`` alone), only to see its end. Up to MAX_ELEMENT_OPERATORS operators
+#: (a table for every set); with more, ``v_h`` is solved in blocks there as elsewhere.
+RING_BLOCKS_ELEMENT = 16.0
+MAX_ELEMENT_OPERATORS = 4
+ELEMENT_DIRECTIONS = {1: 1, 2: -1, 3: 1, 4: -1}
 
 _KINDS = {
     'bridge': KIND_BRIDGE,
@@ -140,6 +158,23 @@ MODE_NAMES: tuple[str, ...] = (
 )
 #: The parallel SSHI's ring modes with the bridge conducting: (ring mode, bridge mode) of each.
 RING_CONDUCTING: dict[int, tuple[int, int]] = {5: (3, 1), 6: (3, 2), 7: (4, 1), 8: (4, 2)}
+#: The modes of ELEMENT_DIRECTIONS each circuit enters.
+ELEMENT_MODES = {'bridge': (1, 2), 'sshi_parallel': (1, 2, 3, 4), 'sshi_series': (3, 4), 'sece': (3, 4)}
+
+
+@dataclass(frozen=True)
+class ElementStateSystem(FohSystem):
+    """A mode's `FohSystem` with the hysteresis element's voltage, an input there, made a state:
+    ``v_h' = i_p / C_h`` (``element_row`` the current's row over ``z`` over ``C_h``, the element's
+    capacitance), in place of its first-order hold, at ``element_index`` of the augmented state."""
+
+    element_row: FloatArray = field(default_factory=lambda: np.zeros(0))
+    element_index: int = 0
+
+    def augmented(self) -> FloatArray:
+        a_aug = super().augmented()
+        a_aug[self.element_index] = self.element_row
+        return a_aug
 
 
 def inversion_resistance_ohm(gamma: float, inductance_h: float, capacitance_f: float) -> float:
@@ -386,7 +421,7 @@ def _cached_level_tables(
     system: FohSystem, weights: tuple[FloatArray, ...], charge_row: FloatArray, step_s: float, levels: int
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     key = b''.join(
-        [system.a.tobytes(), system.b.tobytes(), system.b_rate.tobytes(), charge_row.tobytes()]
+        [system.augmented().tobytes(), charge_row.tobytes()]
         + [w.tobytes() for w in weights]
         + [np.array([step_s, levels], dtype=np.float64).tobytes()]
     )
@@ -495,24 +530,59 @@ class CircuitSimulator:
         self.sample_period_s = float(sample_period_s)
         self.substeps = substeps
         sub_s = self.sample_period_s / substeps
+        hyst = model.outputs.hysteresis
+        hysteresis = hyst.n_operators > 0
+        # v_h a state where the element's current keeps its sign (see RING_BLOCKS_ELEMENT)
+        element_modes = ELEMENT_MODES[model.params.circuit]
+        if not hysteresis or sum(w > 0.0 for w in hyst.slopes_f) > MAX_ELEMENT_OPERATORS:
+            element_modes = ()
         # rings are scanned in blocks of at most an eighth of their period, so that a ring
         # that starts and ends inside one sub-step is still seen to end
-        hysteresis = model.outputs.hysteresis.n_operators > 0
         blocks = RING_BLOCKS_LINEAR
         if hysteresis:
             blocks = RING_BLOCKS_PARALLEL if model.params.circuit == 'sshi_parallel' else RING_BLOCKS
         rings = model.params.circuit != 'bridge'
-        ring_level = max(0, math.ceil(math.log2(sub_s / (model.ring_period_s / blocks)))) if rings else 0
-        if ring_level > MAX_RING_LEVEL:
+
+        def ring_level_of(blocks: float) -> int:
+            return max(0, math.ceil(math.log2(sub_s / (model.ring_period_s / blocks)))) if rings else 0
+
+        ring_level = ring_level_of(blocks)  # v_h solved in the ring's blocks
+        element_ring_level = ring_level_of(RING_BLOCKS_ELEMENT) if element_modes else ring_level
+        solved_ring = 3 not in element_modes or model.params.circuit == 'sshi_parallel'  # (modes 5-8)
+        finest_ring = max(element_ring_level, ring_level if solved_ring else 0)
+        if finest_ring > MAX_RING_LEVEL:
             msg = (
                 f'inversion_inductance_h = {model.params.inversion_inductance_h!r} H rings in '
                 f'{model.ring_period_s:.3g} s, too short to resolve in a step of {sub_s:g} s'
             )
             raise ParameterError(msg)
-        levels = max(MIN_EVENT_LEVELS, ring_level + EVENT_LEVELS_BELOW_RING)
+        levels = max(MIN_EVENT_LEVELS, finest_ring + EVENT_LEVELS_BELOW_RING)
+        systems, weights, charges = list(model.systems), list(model.flow_weights), list(model.charge_rows)
+        n_modes = len(systems)
+        n_masks = 1 << hyst.n_operators
+        self._table_of = np.tile(np.arange(n_modes, dtype=np.int64)[:, None], (1, n_masks))
+        self._element_dir = np.zeros(n_modes, dtype=np.int64)
+        i_vh = model.outputs.system.n_states + len(model.outputs.known_names)
+        for m in element_modes:
+            self._element_dir[m] = ELEMENT_DIRECTIONS[m]
+            base = model.systems[m]
+            if np.any(base.b_rate[:, -1]):  # v_h's slope drives nothing but v_h
+                msg = f'circuit mode {m} depends on the rate of the hysteresis voltage'
+                raise ParameterError(msg)
+            for mask in range(1, n_masks):
+                capacitance = sum(w for j, w in enumerate(hyst.slopes_f) if (mask >> j) & 1)
+                if capacitance <= 0.0 or any((mask >> j) & 1 and w <= 0.0 for j, w in enumerate(hyst.slopes_f)):
+                    continue  # never entered: only operators with a weight move
+                self._table_of[m, mask] = len(systems)
+                row = model.current_rows[m] / capacitance
+                systems.append(
+                    ElementStateSystem(a=base.a, b=base.b, b_rate=base.b_rate, element_row=row, element_index=i_vh)
+                )
+                weights.append(model.flow_weights[m])
+                charges.append(model.charge_rows[m])
         tables = [
-            _cached_level_tables(system, weights, charge, sub_s, levels)
-            for system, weights, charge in zip(model.systems, model.flow_weights, model.charge_rows, strict=True)
+            _cached_level_tables(system, weight, charge, sub_s, levels)
+            for system, weight, charge in zip(systems, weights, charges, strict=True)
         ]
         # the kernel reads the transitions by column (see `_kernels._propagate`)
         self._phi_t = np.ascontiguousarray(np.array([t[0] for t in tables]).transpose(0, 1, 3, 2))
@@ -526,8 +596,9 @@ class CircuitSimulator:
         cond_level = COND_LEVEL if hysteresis else 0
         beside = [max(ring_level, cond_level)] * (len(model.systems) - 5)  # the parallel ring's modes 5-8
         self._scan = np.array([0, cond_level, cond_level, ring_level, ring_level, *beside], dtype=np.int64)
+        for m in element_modes:
+            self._scan[m] = element_ring_level if m >= 3 else 0
         outputs = model.outputs
-        hyst = outputs.hysteresis
         self._thresholds = np.array(hyst.thresholds_v, dtype=np.float64)
         self._slopes = np.array(hyst.slopes_f, dtype=np.float64)
         ns = outputs.system.n_states
@@ -539,7 +610,8 @@ class CircuitSimulator:
         self._state = np.zeros(ns)
         self._hyst_state = np.zeros(2)
         self._play_state = np.zeros(hyst.n_operators)
-        self._mode = np.zeros(2, dtype=np.int64)  # the mode, and the fine segments left after a closing
+        # the mode, the fine segments left after a closing, the operators moving with v_h
+        self._mode = np.zeros(3, dtype=np.int64)
         self._detector = np.zeros(5)
         self._last_known: FloatArray | None = None
         self._next_index = 0
@@ -581,7 +653,8 @@ class CircuitSimulator:
             ext = np.ascontiguousarray(np.vstack([self._last_known[None, :], known[first:]]))
             m = self.model
             run_circuit_steps(
-                self._phi_t, self._charge, self._forms, self._active, m.guards, m.actions, self._scan, m.constants,
+                self._phi_t, self._charge, self._forms, self._active, m.guards, m.actions, self._scan,
+                self._table_of, self._element_dir, m.constants,
                 m.force_row, m.voltage_row, m.clamp_row, ext, self._state, self._hyst_state,
                 self._play_state, self._thresholds, self._slopes, self._mode, self._detector,
                 self.substeps, self.sample_period_s, self._play_state.size > 0, self._stored_diag,
