@@ -604,12 +604,22 @@ def _preferred_vh(hyst: np.ndarray, rows: np.ndarray, mode: int, z_end: np.ndarr
 @njit(cache=True, inline='always')
 def _engaged(play_state: np.ndarray, thresholds: np.ndarray, slopes: np.ndarray, vh: float, d: int) -> int:
     """The operators that move with ``v_h`` going ``d`` (+1 up, -1 down) from ``vh``, as a bit mask:
-    those at the edge of their dead band on that side (within ENGAGED_TOLERANCE_V), weight > 0."""
-    mask = 0
+    those of weight > 0 at the edge of their dead band on that side (within ENGAGED_TOLERANCE_V).
+
+    Play operators driven alike from the same state are 1-Lipschitz in their thresholds
+    (``|p_i - p_j| <= |r_i - r_j|``), so the edge of a wider one is never nearer: the operators
+    engage in the order of their thresholds, and the mask is every operator up to the widest
+    engaged one (the tables are built for those masks only).
+    """
+    widest = -1.0
     if d == 0:
-        return mask
+        return 0
     for j in range(play_state.size):
         if slopes[j] > 0.0 and d * (vh - play_state[j]) >= thresholds[j] - ENGAGED_TOLERANCE_V:
+            widest = max(widest, thresholds[j])
+    mask = 0
+    for j in range(play_state.size):
+        if slopes[j] > 0.0 and thresholds[j] <= widest:
             mask |= 1 << j
     return mask
 

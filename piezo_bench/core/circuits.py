@@ -64,7 +64,7 @@ from ._circuit_codes import (
 )
 from .errors import ParameterError, require_positive
 from .kernels import run_circuit_steps
-from .linear import FohSystem, discretise_foh, expm
+from .linear import FohSystem, discretise_foh, expm_of_multiples
 from .params import CIRCUITS, DC_LOADS, CircuitParams, TransducerParams
 from .stepping import CoupledModel, StepFrame, checked_known, concatenate_frames
 
@@ -129,10 +129,9 @@ RING_BLOCKS_LINEAR = 8.0
 #: no blocks to solve it in. An operator engaging is an event (a kink of the element), its
 #: table that of the new set of operators. A ring is then scanned in RING_BLOCKS_ELEMENT
 #: blocks a period (of ``L_inv`` with ``C_F``; the element's capacitance in series shortens
-#: it, to half with ``w_1`` alone), only to see its end. Up to MAX_ELEMENT_OPERATORS operators
-#: (a table for every set); with more, ``v_h`` is solved in blocks there as elsewhere.
+#: it, to half with ``w_1`` alone), only to see its end. The operators engage in the order of
+#: their thresholds (see `_kernels._engaged`): a table for each of those sets, ``n`` of them.
 RING_BLOCKS_ELEMENT = 16.0
-MAX_ELEMENT_OPERATORS = 4
 ELEMENT_DIRECTIONS = {1: 1, 2: -1, 3: 1, 4: -1}
 
 _KINDS = {
@@ -454,12 +453,15 @@ def _level_tables(
     integral = finest.integral
     charge[levels] = charge_row @ integral
     forms[levels] = finest.quadratic_forms
+    exponentials = expm_of_multiples(a_aug, [step_s / 2**lv for lv in range(levels)])
+    flowing = [f for f, w in enumerate(weights) if np.any(w)]  # (the others are zero at every level)
+    forms[:levels] = 0.0
     for lv in range(levels - 1, -1, -1):
         p = phi[lv + 1]
         integral = integral + p @ integral
         charge[lv] = charge_row @ integral
-        forms[lv] = forms[lv + 1] + np.einsum('ba,fbc,cd->fad', p, forms[lv + 1], p)
-        phi[lv] = expm(a_aug * (step_s / 2**lv))
+        forms[lv, flowing] = forms[lv + 1, flowing] + np.einsum('ba,fbc,cd->fad', p, forms[lv + 1, flowing], p)
+        phi[lv] = exponentials[lv]
     return phi, charge, forms
 
 
@@ -534,7 +536,7 @@ class CircuitSimulator:
         hysteresis = hyst.n_operators > 0
         # v_h a state where the element's current keeps its sign (see RING_BLOCKS_ELEMENT)
         element_modes = ELEMENT_MODES[model.params.circuit]
-        if not hysteresis or sum(w > 0.0 for w in hyst.slopes_f) > MAX_ELEMENT_OPERATORS:
+        if not hysteresis:
             element_modes = ()
         # rings are scanned in blocks of at most an eighth of their period, so that a ring
         # that starts and ends inside one sub-step is still seen to end
@@ -561,6 +563,9 @@ class CircuitSimulator:
         n_modes = len(systems)
         n_masks = 1 << hyst.n_operators
         self._table_of = np.tile(np.arange(n_modes, dtype=np.int64)[:, None], (1, n_masks))
+        # the sets of operators that move with v_h: those of weight > 0 up to a threshold
+        operators = [(j, r) for j, (r, w) in enumerate(zip(hyst.thresholds_v, hyst.slopes_f, strict=True)) if w > 0.0]
+        masks = {sum(1 << j for j, r in operators if r <= widest) for _, widest in operators}
         self._element_dir = np.zeros(n_modes, dtype=np.int64)
         i_vh = model.outputs.system.n_states + len(model.outputs.known_names)
         for m in element_modes:
@@ -569,10 +574,8 @@ class CircuitSimulator:
             if np.any(base.b_rate[:, -1]):  # v_h's slope drives nothing but v_h
                 msg = f'circuit mode {m} depends on the rate of the hysteresis voltage'
                 raise ParameterError(msg)
-            for mask in range(1, n_masks):
+            for mask in sorted(masks):
                 capacitance = sum(w for j, w in enumerate(hyst.slopes_f) if (mask >> j) & 1)
-                if capacitance <= 0.0 or any((mask >> j) & 1 and w <= 0.0 for j, w in enumerate(hyst.slopes_f)):
-                    continue  # never entered: only operators with a weight move
                 self._table_of[m, mask] = len(systems)
                 row = model.current_rows[m] / capacitance
                 systems.append(
