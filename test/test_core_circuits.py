@@ -144,6 +144,47 @@ def test_energy_balances_close_with_hysteresis_on_a_road(name: str) -> None:
     assert result.circuit['energy_balance']['relative_residual'] < 1e-9  # type: ignore[index]
 
 
+@pytest.mark.parametrize('name', INTERFACE)
+def test_the_element_as_a_capacitor_gives_the_powers_of_the_element_solved_in_fine_blocks(
+    name: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Where its current keeps one sign, the hysteresis element is the exact capacitor of its
+    operators at their edges, ``v_h`` a state (ELEMENT_MODES); solved block by block there too
+    (RING_BLOCKS a ring period, H / 2^COND_LEVEL while the bridge conducts), it gives the same
+    powers, to 5e-5 on this sine."""
+    from piezo_bench.core import circuits
+
+    circuit = CircuitParams(circuit=name, dc_load='resistor')
+
+    def run() -> tuple[float, float, float]:
+        result = simulate_utm(SineExcitation(1000.0, 2.0), 5.0, circuit=circuit)
+        assert result.circuit is not None
+        storage, dc = result.circuit['P_into_storage_W'], result.circuit['P_dc_load_W']
+        return float(storage), float(dc), result.report.energy_balance.relative_residual  # type: ignore[arg-type]
+
+    exact = run()
+    monkeypatch.setitem(circuits.ELEMENT_MODES, name, ())
+    solved = run()
+    np.testing.assert_allclose(exact[:2], solved[:2], rtol=2e-4)
+    assert exact[2] < 1e-5
+
+
+def test_a_ring_whose_drive_the_dead_band_takes_does_not_start() -> None:
+    """A switching instant at which ``v_p`` is smaller than the way ``v_h`` has to go through the
+    element's dead band before any charge moves: the element blocks, ``v_p`` goes to 0 with no
+    current, and no ring starts. On a 4 N swing (``v_p`` within 0.05 V, the narrowest band
+    2 x 0.094 V) SECE harvests nothing with hysteresis, and without it does."""
+    weak = SineExcitation(104.0, 2.0, 100.0)
+    with_band = simulate_utm(weak, 2.0, circuit=CircuitParams('sece'))
+    assert with_band.circuit is not None
+    assert with_band.circuit['P_into_storage_W'] == 0.0
+    assert not np.any(with_band.signals['inductor_current'])
+    assert np.max(np.abs(with_band.signals['voltage'])) < 0.06
+    linear = simulate_utm(weak, 2.0, transducer=LINEAR, circuit=CircuitParams('sece'))
+    assert linear.circuit is not None
+    assert linear.circuit['P_into_storage_W'] > 0.0  # type: ignore[operator]
+
+
 @pytest.mark.parametrize(
     ('road', 'circuit'),
     [

@@ -235,6 +235,20 @@ def test_profile_excitation_replays_a_recorded_force() -> None:
     assert b.eta_P == pytest.approx(a.eta_P, rel=1e-12)
 
 
+def test_expm_of_multiples_is_expm_of_each_multiple_to_the_bit() -> None:
+    """The circuits' tables balance a matrix once for all its multiples: not a bit changes."""
+    from piezo_bench.core.circuits import build_circuit_model
+    from piezo_bench.core.linear import expm, expm_of_multiples
+    from piezo_bench.core.params import CircuitParams
+
+    stack = build_force_driven_model(TransducerParams(), 1 / 51430)
+    ring = build_circuit_model(build_force_driven_model(TransducerParams(), 0.0), CircuitParams('sshi_parallel'))
+    scales = [H / 2**level for level in range(20)]
+    for aug in (stack.system.augmented(), *(system.augmented() for system in ring.systems)):
+        for got, scale in zip(expm_of_multiples(aug, scales), scales, strict=True):
+            assert np.array_equal(got, expm(aug * scale))
+
+
 def test_expm_matches_the_closed_form_and_scipy_on_the_stiff_stack() -> None:
     """The core's own matrix exponential: a lightly damped 20 kHz oscillator over a 1 ms step
     (the stack's mode, badly scaled: k / m ~ 1.6e10 beside 1) in closed form, and the exact
