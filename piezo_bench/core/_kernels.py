@@ -602,6 +602,32 @@ def _preferred_vh(hyst: np.ndarray, rows: np.ndarray, mode: int, z_end: np.ndarr
 
 
 @njit(cache=True, inline='always')
+def _solve_vh(
+    play_state: np.ndarray,
+    thresholds: np.ndarray,
+    slopes: np.ndarray,
+    slope: float,
+    offset: float,
+    pref: float,
+    kinks: np.ndarray,
+    g_scratch: np.ndarray,
+    blocked: bool,
+) -> float:
+    """`solve_play_voltage_into`, or where the mode passes no current through the element
+    (``blocked``: the bridge blocking) the point nearest ``pref`` of the operators' common dead
+    band, which is that zero set exactly (the root search would read it from the charge at its
+    kinks, where one rounding of a play operator can shrink it to an edge)."""
+    if not blocked:
+        return solve_play_voltage_into(play_state, thresholds, slopes, slope, offset, pref, kinks, g_scratch)
+    lo, hi = -math.inf, math.inf
+    for j in range(play_state.size):
+        if slopes[j] > 0.0:
+            lo = max(lo, play_state[j] - thresholds[j])
+            hi = min(hi, play_state[j] + thresholds[j])
+    return float(min(max(pref, lo), hi))
+
+
+@njit(cache=True, inline='always')
 def _engaged(play_state: np.ndarray, thresholds: np.ndarray, slopes: np.ndarray, vh: float, d: int) -> int:
     """The operators that move with ``v_h`` going ``d`` (+1 up, -1 down) from ``vh``, as a bit mask:
     those of weight > 0 at the edge of their dead band on that side (within ENGAGED_TOLERANCE_V).
@@ -665,7 +691,8 @@ def _crossed(
     """Is a guard of mode ``m`` crossed at the end ``zb`` of a walk, with ``v_h`` solved for it?
 
     ``hyst``: ``[on, v_h at the segment's start, q_p there, the walk's dv_h, walked time,
-    the walk's charge, its sensitivity to dv_h]``. With hysteresis the state the walk
+    the walk's charge, its sensitivity to dv_h, ...]``, ``hyst[11]`` the mode's blocking
+    (`_solve_vh`). With hysteresis the state the walk
     reached is corrected to the ``v_h`` slope whose charge balance holds over the walked
     time (the walk is linear in that slope: ``z + (dv - dv_walk) e``), so that an event is
     located where it is in the solution the step then computes, and is never undone by it.
@@ -677,8 +704,16 @@ def _crossed(
     vh, qp, dv_walk, walked_s, q, qe = hyst[1], hyst[2], hyst[3], hyst[4], hyst[5], hyst[6]
     slope = qe / walked_s
     pref = _preferred_vh(hyst, rows, m, zb, vh)
-    v1 = solve_play_voltage_into(
-        play_state, thresholds, slopes, slope, qp + q - dv_walk * qe - slope * vh, pref, kinks, g_scratch
+    v1 = _solve_vh(
+        play_state,
+        thresholds,
+        slopes,
+        slope,
+        qp + q - dv_walk * qe - slope * vh,
+        pref,
+        kinks,
+        g_scratch,
+        hyst[11] != 0.0,
     )
     shift = (v1 - vh) / walked_s - dv_walk
     for a in range(zb.size):
@@ -936,6 +971,8 @@ def _circuit_steps(
                 # `_preferred_vh`): v_h holds, and the segment needs no solve and no trial walk.
                 # Where v_h is a state, no solve and no trial walk either.
                 held = has_hysteresis and not carries[tab] and hyst[7] == 0.0
+                blocked = has_hysteresis and not carries[tab] and hyst[7] != 0.0  # (see `_solve_vh`)
+                hyst[11] = 1.0 if blocked else 0.0
                 unsolved = held or d != 0
                 if unsolved:
                     dv = 0.0
@@ -950,9 +987,10 @@ def _circuit_steps(
                     if not unsolved:
                         slope = charge[tab, seg_level, i_dvh] / seg_s
                         pref = _preferred_vh(hyst, rows, mode, zb, vh)  # (mode 0: v_t does not depend on v_h)
-                        vh_next = solve_play_voltage_into(
-                            play_state, thresholds, slopes, slope, qp + q_base - slope * vh, pref, kinks, g_scratch
-                        )
+                        vh_next = _solve_vh(
+                            play_state, thresholds, slopes, slope, qp + q_base - slope * vh, pref, kinks, g_scratch,
+                            blocked,
+                        )  # fmt: skip
                         dv = (vh_next - vh) / seg_s
                         for a in range(nz):
                             zb[a] += dv * phi_t[tab, seg_level, i_dvh, a]
@@ -1032,8 +1070,8 @@ def _circuit_steps(
                         slope = acc[nf + 1] / walked_s
                         offset = qp + acc[nf] - dv * acc[nf + 1] - slope * vh
                         pref = _preferred_vh(hyst, rows, mode, z, vh)  # z: the walk's end
-                        vh_next = solve_play_voltage_into(
-                            play_state, thresholds, slopes, slope, offset, pref, kinks, g_scratch
+                        vh_next = _solve_vh(
+                            play_state, thresholds, slopes, slope, offset, pref, kinks, g_scratch, blocked
                         )
                         dv = (vh_next - vh) / walked_s
                         vh_next = vh + dv * walked_s
@@ -1043,6 +1081,21 @@ def _circuit_steps(
                         walk_end = reached
                 if d != 0:
                     vh_next = z[i_vh]  # v_h a state: where the segment took it
+                    if not whole and _kinked(hyst, z) and _first_crossed(guards, actions, mode, z, n_check, skip) < 0:
+                        # The next operator engaged inside the last tick, and v_h went past its edge
+                        # in the smaller capacitance: the charge that took it there is shared with the
+                        # operators it engaged, as their capacitance would have taken it. That keeps
+                        # the element's charge the charge that flowed (first order in the tick);
+                        # what the shared voltage changes is second order.
+                        kink = hyst[10]
+                        before, after = 0.0, 0.0
+                        for j2 in range(play_state.size):
+                            if (mask >> j2) & 1:
+                                before += slopes[j2]
+                            elif slopes[j2] > 0.0 and d * (vh_next - play_state[j2]) >= thresholds[j2]:
+                                after += slopes[j2]
+                        vh_next = kink + (vh_next - kink) * before / (before + after)
+                        z[i_vh] = vh_next
                 if has_hysteresis:
                     total = 0.0
                     for j2 in range(play_state.size):
