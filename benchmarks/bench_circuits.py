@@ -4,7 +4,7 @@ In-process engine, 60 s class C road and a 10-cycle UTM sine at 1 kN 2 Hz, warm 
 loaded, each circuit's model built once before timing): seconds per run, best of
 ``--repeat``, and the ratio of the resistor's time to each circuit's (the target: >= 0.5).
 Then the node bench, 60 s road, resistor and each circuit: whole runs, median of
-``--node-repeat``, the ratio circuit / resistor (the target: <= 1.2).
+``--node-repeat`` taken in turn, the ratio circuit / resistor (the target: <= 1.2).
 
     .venv/bin/python benchmarks/bench_circuits.py [--repeat 3] [--node-repeat 3] [--no-nodes]
 """
@@ -57,20 +57,25 @@ def main() -> None:
         )
     if args.no_nodes:
         return
-    print('node bench, 60 s class C road: whole command, median of', args.node_repeat, ', and circuit / resistor')
-    base = None
-    for name in CIRCUITS:
-        times = []
-        for _ in range(args.node_repeat):
+    print(
+        'node bench, 60 s class C road: whole command, median of',
+        args.node_repeat,
+        '(the circuits taken in turn, so that the machine drifts alike for all), and circuit / resistor',
+    )
+    times: dict[str, list[float]] = {name: [] for name in CIRCUITS}
+    for _ in range(args.node_repeat):
+        for name in CIRCUITS:
             with tempfile.TemporaryDirectory() as tmp:
                 env = dict(os.environ, ROS_LOG_DIR=tmp, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
                 command = [sys.executable, '-m', 'piezo_bench.bench.cli', 'run', 'road', '--circuit', name]
                 started = time.perf_counter()
-                subprocess.run(command, check=True, capture_output=True, env=env, timeout=600)
-                times.append(time.perf_counter() - started)
-        median = statistics.median(times)
-        base = base or median
-        print(f'  {name:<14} {median:7.2f} s   ratio {median / base:5.2f}')
+                subprocess.run(command, check=True, capture_output=True, env=env, timeout=600, cwd=tmp)
+                times[name].append(time.perf_counter() - started)
+    base = statistics.median(times['resistive'])
+    for name in CIRCUITS:
+        median = statistics.median(times[name])
+        spread = f'{min(times[name]):.2f}-{max(times[name]):.2f}'
+        print(f'  {name:<14} {median:7.2f} s ({spread})   ratio {median / base:5.2f}')
 
 
 if __name__ == '__main__':
