@@ -323,9 +323,9 @@ def _steps(
 # A circuit model has modes (diodes off / conducting, inductor ring); in each the plant and
 # the circuit are one linear FOH system over ``z = [s, (supply), i_L, V_s, u_known, 1, v_h,
 # du_known, 0, dv_h]`` (the sensor node's supply state, 1 while it runs, with that DC load
-# only). ``phi_t[m, l]``, ``charge[m, l]`` and ``forms[m, l]`` are the exact transition
-# (transposed: ``phi_t[m, l, c]`` is its column ``c``), terminal-charge row and energy forms
-# of mode ``m`` over ``H / 2^l`` (``H`` one sub-step).
+# only). ``phi_t[t, l]``, ``charge[t, l]`` and ``forms[t, l]`` are the exact transition
+# (transposed: ``phi_t[t, l, c]`` is its column ``c``), terminal-charge row and energy forms
+# of table ``t`` (a mode's, see `run_circuit_steps`) over ``H / 2^l`` (``H`` one sub-step).
 # A mode's guards are rows over ``z``; a guard is crossed where its value becomes > 0, which
 # is located to ``H / 2^L`` by bisection on these binary steps, and the step restarts there
 # in the next mode. Guard actions: >= 0 the next mode; ACTION_TRANSFER (SECE: the inductor's
@@ -334,10 +334,12 @@ def _steps(
 # node wakes, and runs if it had browned out); ACTION_BROWNOUT (its storage is empty: it stops
 # drawing, its supply state ``z[constants[CC_SUPPLY]]`` at 0).
 
-#: After the bridge closes (or the sensor drains the storage under it) the segments start at
-#: ``H / 2^REFINE_LEVEL`` and double every REFINE_SEGMENTS segments, up to the mode's own
-#: length: the transient decays as ``exp(-t / (2 R_on C_F))``, 7 us. Measured, the stack's
-#: balance of the parallel SSHI at 1, 2 and 4 segments a level: 20 s of road E into the sensor
+#: Where v_h is solved (beside a parallel ring: modes 5-8), after the bridge closes (or the
+#: sensor drains the storage under it) the segments start at ``H / 2^REFINE_LEVEL`` and double
+#: every REFINE_SEGMENTS segments, up to the mode's own length: the transient decays as
+#: ``exp(-t / (2 R_on C_F))``, 7 us. (Where v_h is a state the step is exact.) Measured when
+#: every mode solved v_h (session 15), the stack's balance of the parallel SSHI at 1, 2 and 4
+#: segments a level: 20 s of road E into the sensor
 #: node (45 wakes a second, each a 0.3 V drop of ``V_s`` under the conducting bridge) 1.1e-4,
 #: 4.3e-5, 2.7e-5; road E at 100 km/h into a 1 V battery (the road moves ``v_p`` past the clamp
 #: during a ring, and the bridge closes on it when the ring ends) 2.3e-4 at 2, 7.9e-5 at 4;
@@ -359,6 +361,11 @@ MAX_EVENTS_PER_SUBSTEP = 64
 PAST_COUNT_BLOCK_GUARD = 2
 #: The actions that end a ring.
 RING_ENDS = (ACTION_DUMP, ACTION_TRANSFER, ACTION_DUMP_CONDUCTING_POS, ACTION_DUMP_CONDUCTING_NEG)
+#: The walk's scratch ``hyst`` (see `_crossed`): 0 solve on, 1-6 the segment's v_h, q_p, walk
+#: slope, walked time, charge and its sensitivity, 7 the bridge's blocking rule (`_preferred_vh`),
+#: 8 the index of v_h in z, 9 v_h's direction where it is a state (else 0), 10 its next kink,
+#: 11 the mode blocks the element (`_solve_vh`), 12 v_h at the segment's start (`_reversed`).
+HYST_SLOTS = 13
 #: An operator within this of the edge of its dead band moves with ``v_h`` [V] (`_engaged`): the
 #: edge is where the last update put it, ``v_h -+ r_j`` in floating point.
 ENGAGED_TOLERANCE_V = 1e-9
@@ -485,7 +492,7 @@ def _accumulate(
     out: np.ndarray,
     row: int,
 ) -> None:
-    """Account the block of mode ``m`` at level ``lv`` that starts at ``z``: into ``acc`` its
+    """Account the block of table ``m`` at level ``lv`` that starts at ``z``: into ``acc`` its
     terminal charge (``acc[nf]``) and, when ``track``, that charge's sensitivity to ``dv_h``
     (``acc[nf + 1]``); when ``energies``, its energies into ``out[row]``.
 
@@ -494,7 +501,7 @@ def _accumulate(
     gathers the upper triangle of the second sum (off-diagonal terms twice) for the blocks of
     ``key = [m, lv, any]``, and `_flush_energies` applies the forms once, when the mode or
     level changes and at the end of every sample interval. ``active[m, f]``: flow ``f`` is not
-    identically zero in mode ``m``.
+    identically zero in table ``m``.
     """
     nf = forms.shape[2]
     acc[nf] += _dot3(charge, m, lv, z)
@@ -516,7 +523,7 @@ def _gather_energies(
     out: np.ndarray,
     row: int,
 ) -> None:
-    """The energies of `_accumulate`: the block of mode ``m`` at level ``lv`` from ``z`` into ``gram``."""
+    """The energies of `_accumulate`: the block of table ``m`` at level ``lv`` from ``z`` into ``gram``."""
     if key[2] != 0 and (key[0] != m or key[1] != lv):
         _flush_energies(forms, active, gram, key, out, row)
     key[0] = m
@@ -671,6 +678,15 @@ def _kinked(hyst: np.ndarray, z: np.ndarray) -> bool:
 
 
 @njit(cache=True, inline='always')
+def _reversed(hyst: np.ndarray, z: np.ndarray) -> bool:
+    """Has ``v_h`` (a state here) come back behind where the segment started: has the current
+    through the element turned against the mode's sign inside a block (a ring's or the bridge's
+    end missed between two block ends, seen on roads with weak rings)?"""
+    d = hyst[9]
+    return bool(d != 0.0 and d * (z[int(hyst[8])] - hyst[12]) < 0.0)
+
+
+@njit(cache=True, inline='always')
 def _crossed(
     guards: np.ndarray,
     actions: np.ndarray,
@@ -697,10 +713,10 @@ def _crossed(
     time (the walk is linear in that slope: ``z + (dv - dv_walk) e``), so that an event is
     located where it is in the solution the step then computes, and is never undone by it.
     ``rows``: the ``v_p`` and ``V_s + 2 V_D`` rows (see `_preferred_vh`). Where ``v_h`` is a
-    state, its next kink counts as a guard (`_kinked`).
+    state, its next kink counts as a guard (`_kinked`), and so does its turning back (`_reversed`).
     """
     if hyst[0] == 0.0:
-        return _first_crossed(guards, actions, m, zb, n_check, skip) >= 0 or _kinked(hyst, zb)
+        return _first_crossed(guards, actions, m, zb, n_check, skip) >= 0 or _kinked(hyst, zb) or _reversed(hyst, zb)
     vh, qp, dv_walk, walked_s, q, qe = hyst[1], hyst[2], hyst[3], hyst[4], hyst[5], hyst[6]
     slope = qe / walked_s
     pref = _preferred_vh(hyst, rows, m, zb, vh)
@@ -780,7 +796,7 @@ def run_circuit_steps(
         voltage_row, clamp_row, known, state, hyst_state, play_state, thresholds, slopes, mode_state, detector,
         substeps, step_s, has_hysteresis, stored_diag, out_states, out_hyst, out_energy, out_dissipated, out_stored,
         out_mode, out_counts, np.zeros((7, nz)), np.zeros(forms.shape[2] + 4), np.zeros((nz, nz)),
-        np.zeros(3, dtype=np.int64), np.zeros(11), np.empty((2, nz)), np.empty(n_kinks), np.empty(n_kinks),
+        np.zeros(3, dtype=np.int64), np.zeros(HYST_SLOTS), np.empty((2, nz)), np.empty(n_kinks), np.empty(n_kinks),
         np.zeros(actions.shape[0], dtype=np.bool_), np.zeros(phi_t.shape[0], dtype=np.bool_),
     )  # fmt: skip
 
@@ -832,10 +848,9 @@ def _circuit_steps(
 ) -> None:
     """`run_circuit_steps`' loop, with its scratch arrays: ``vectors`` the seven state vectors of
     a segment's walk (``z0 z z_seg e zb eb ztmp``), ``guarded[m]`` whether mode ``m`` has a guard
-    to watch (the off mode of SECE and of the series SSHI has none but the sensor node's wake
-    and brown-out),
-    ``carries[t]`` whether current can flow through the terminals in table ``t`` (its charge rows
-    are not all zero), the rest as named there."""
+    to watch (the off mode of SECE and of the series SSHI has none but the sensor node's wake and
+    brown-out), ``carries[t]`` whether current can flow through the terminals in table ``t`` (its
+    charge rows are not all zero), the rest as named there."""
     ns = state.size
     nk = known.shape[1]
     nz = phi_t.shape[2]
@@ -941,7 +956,11 @@ def _circuit_steps(
             n_events = 0
             dv = 0.0
             while tick < total_ticks:
-                j = levels - max(scan_level[mode], refine // REFINE_SEGMENTS)  # refine: segments left
+                # the mode's table: v_h a state moving d (see `run_circuit_steps`), or solved (d = 0)
+                d = element_dir[mode] if mask != 0 else 0
+                tab = table_of[mode, mask]
+                scan = scan_level[mode, 0 if d != 0 else 1]  # the mode's scan for how v_h is found
+                j = levels - max(scan, refine // REFINE_SEGMENTS)  # refine: segments left
                 refine = max(refine - 1, 0)
                 seg_end = min(((tick >> j) + 1) << j, total_ticks)
                 # past MAX_EVENTS_PER_SUBSTEP: a ring's end (guard 0 of a ring mode), and beside a
@@ -953,11 +972,9 @@ def _circuit_steps(
                     if mode >= 5:
                         n_check = PAST_COUNT_BLOCK_GUARD + 1
                         skip = PAST_COUNT_BLOCK_GUARD - 1
-                # the mode's table: v_h a state moving d (see `run_circuit_steps`), or solved (d = 0)
-                d = element_dir[mode] if mask != 0 else 0
-                tab = table_of[mode, mask]
                 own = i_vh if d != 0 else -1  # v_h's row multiplied out
                 hyst[9] = d
+                hyst[12] = vh
                 if d != 0:
                     hyst[10] = _next_kink(play_state, thresholds, slopes, mask, d)
                 check = (guarded[mode] and n_check > 0) or d != 0
@@ -996,7 +1013,9 @@ def _circuit_steps(
                             zb[a] += dv * phi_t[tab, seg_level, i_dvh, a]
                     z[i_dvh] = dv
                     whole = not check or (
-                        _first_crossed(guards, actions, mode, zb, n_check, skip) < 0 and not _kinked(hyst, zb)
+                        _first_crossed(guards, actions, mode, zb, n_check, skip) < 0
+                        and not _kinked(hyst, zb)
+                        and not _reversed(hyst, zb)
                     )
                 if whole:
                     _fill(acc, 0.0)
@@ -1027,7 +1046,7 @@ def _circuit_steps(
                         wt = tick
                         while wt < walk_end:
                             # the largest aligned binary block that fits, no longer than the mode's scan block
-                            jb = levels - scan_level[mode]
+                            jb = levels - scan
                             while jb > 0 and (
                                 (wt & ((np.int64(1) << jb) - 1)) != 0 or wt + (np.int64(1) << jb) > walk_end
                             ):
@@ -1081,7 +1100,7 @@ def _circuit_steps(
                         walk_end = reached
                 if d != 0:
                     vh_next = z[i_vh]  # v_h a state: where the segment took it
-                    if not whole and _kinked(hyst, z) and _first_crossed(guards, actions, mode, z, n_check, skip) < 0:
+                    if not whole and _kinked(hyst, z):
                         # The next operator engaged inside the last tick, and v_h went past its edge
                         # in the smaller capacitance: the charge that took it there is shared with the
                         # operators it engaged, as their capacitance would have taken it. That keeps
@@ -1109,7 +1128,14 @@ def _circuit_steps(
                     qp += acc[nf]
                 if not whole and (
                     reached < seg_end
-                    or (check and (_first_crossed(guards, actions, mode, z, n_check, skip) >= 0 or _kinked(hyst, z)))
+                    or (
+                        check
+                        and (
+                            _first_crossed(guards, actions, mode, z, n_check, skip) >= 0
+                            or _kinked(hyst, z)
+                            or _reversed(hyst, z)
+                        )
+                    )
                 ):
                     g = _first_crossed(guards, actions, mode, z, n_check, skip)
                     if g >= 0:
@@ -1121,17 +1147,17 @@ def _circuit_steps(
                             mode = nxt
                             # v_h a state from here if an operator moves with it (else solved until one does)
                             mask = _engaged(play_state, thresholds, slopes, vh, element_dir[mode])
-                        if (
-                            has_hysteresis
-                            and element_dir[mode] == 0
-                            and (mode in (1, 2) or mode >= 5 or action == ACTION_BURST)
-                        ):
+                        elif mask != 0:  # the same mode: an operator engaged in the same tick joins
+                            mask = _engaged(play_state, thresholds, slopes, vh, element_dir[mode])
+                        if has_hysteresis and mask == 0 and (mode in (1, 2) or mode >= 5 or action == ACTION_BURST):
                             # the bridge has just closed onto the storage (alone, or beside a
                             # parallel ring: modes 5-8), or the storage has just dropped under it:
                             # a fast transient; solve v_h in fine segments first
                             refine = (REFINE_LEVEL + 1) * REFINE_SEGMENTS - 1
                     elif _kinked(hyst, z):  # v_h has engaged the next operator
                         mask = _engaged(play_state, thresholds, slopes, vh, d)
+                    elif _reversed(hyst, z):  # the current turned: the element blocks, v_h is solved
+                        mask = 0
                     n_events += 1
                     acc[nf + 3] += 1.0
                 elif mask == 0 and element_dir[mode] != 0:  # v_h solved here: does an operator move with it now?

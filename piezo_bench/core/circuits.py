@@ -107,17 +107,18 @@ HELD_BRIDGE_TOLERANCE_V = 1e-3
 #: (any positive value does: nothing drains V_s below 0 then; a small one keeps ``offset - V_s``
 #: to 1e-13 V).
 BROWNOUT_GUARD_OFFSET_V = 1e3
-#: The hysteresis voltage is solved once per block, linear in between; blocks are shorter
-#: where charge moves fast: a ring in RING_BLOCKS blocks per period, a conducting bridge in
-#: H / 2^COND_LEVEL. Measured, 60 s class C road and 10 s UTM sine 1 kN 2 Hz: the stack's
-#: energy balance of SSHI parallel on the road goes from 5.2e-4 at 64 ring blocks to 3.4e-5
-#: at 256, SECE's on the UTM from 1.1e-2 at 8 to 1.1e-5, the bridge's on the road from
-#: 1.6e-3 at COND_LEVEL 0 to 1.1e-5 at 3. Without hysteresis (no v_h to solve) the rings
-#: need only RING_BLOCKS_LINEAR, to see their end. The parallel SSHI's ring swings the
-#: element from v_p to -gamma v_p, and small swings hold its operators at their kinks: on
-#: road A at 5 / 20 km/h its balance is 2.2e-4 / 9.7e-5 at 256 blocks and 5.7e-5 / 2.5e-5 at
-#: RING_BLOCKS_PARALLEL (50 % more time on a class C road); SECE's and the series SSHI's
-#: there are 4.4e-5 and 3.2e-6 or less at 256.
+#: Where the hysteresis voltage is solved (where no mode fixes the sign of the element's
+#: current: the parallel SSHI's ring with the bridge conducting beside it, modes 5-8; a mode
+#: entered with no operator at its edge, until one is; everywhere with ELEMENT_MODES emptied,
+#: as a test does to compare), it is solved once per block, linear in between, and blocks are
+#: shorter where charge moves fast: a ring in RING_BLOCKS blocks per period, a conducting
+#: bridge in H / 2^COND_LEVEL. Measured when every mode solved it (session 15), 60 s class C
+#: road and 10 s UTM sine 1 kN 2 Hz: the stack's energy balance of SSHI parallel on the road
+#: went from 5.2e-4 at 64 ring blocks to 3.4e-5 at 256, SECE's on the UTM from 1.1e-2 at 8 to
+#: 1.1e-5, the bridge's on the road from 1.6e-3 at COND_LEVEL 0 to 1.1e-5 at 3; the parallel
+#: SSHI's on road A at 5 / 20 km/h from 2.2e-4 / 9.7e-5 at 256 to 5.7e-5 / 2.5e-5 at
+#: RING_BLOCKS_PARALLEL. Without hysteresis (no v_h to solve) the rings need only
+#: RING_BLOCKS_LINEAR, to see their end.
 RING_BLOCKS = 256.0
 RING_BLOCKS_PARALLEL = 512.0
 COND_LEVEL = 5
@@ -413,7 +414,7 @@ def build_circuit_model(plant: CoupledModel, params: CircuitParams) -> CircuitMo
 
 #: Tables of the models built lately, by their matrices: a study runs the same circuit again.
 _TABLE_CACHE: dict[bytes, tuple[FloatArray, FloatArray, FloatArray]] = {}
-_TABLE_CACHE_SIZE = 64
+_TABLE_CACHE_SIZE = 128  # (a parallel SSHI's model has 21: 9 modes, 4 x 3 operator sets)
 
 
 def _cached_level_tables(
@@ -550,8 +551,7 @@ class CircuitSimulator:
 
         ring_level = ring_level_of(blocks)  # v_h solved in the ring's blocks
         element_ring_level = ring_level_of(RING_BLOCKS_ELEMENT) if element_modes else ring_level
-        solved_ring = 3 not in element_modes or model.params.circuit == 'sshi_parallel'  # (modes 5-8)
-        finest_ring = max(element_ring_level, ring_level if solved_ring else 0)
+        finest_ring = max(element_ring_level, ring_level if rings else 0)  # (v_h solved in a ring too, at times)
         if finest_ring > MAX_RING_LEVEL:
             msg = (
                 f'inversion_inductance_h = {model.params.inversion_inductance_h!r} H rings in '
@@ -595,12 +595,15 @@ class CircuitSimulator:
             self._phi_t[:, :, self._supply, self._supply] = 1.0
         self._charge = np.ascontiguousarray(np.array([t[1] for t in tables]))
         self._forms = np.ascontiguousarray(np.array([t[2] for t in tables]))
-        self._active = np.any(self._forms != 0.0, axis=(1, 3, 4))  # by mode and flow
+        self._active = np.any(self._forms != 0.0, axis=(1, 3, 4))  # by table and flow
         cond_level = COND_LEVEL if hysteresis else 0
         beside = [max(ring_level, cond_level)] * (len(model.systems) - 5)  # the parallel ring's modes 5-8
-        self._scan = np.array([0, cond_level, cond_level, ring_level, ring_level, *beside], dtype=np.int64)
+        solved = np.array([0, cond_level, cond_level, ring_level, ring_level, *beside], dtype=np.int64)
+        # each mode's scan where v_h is a state (column 0) and where it is solved (column 1: the
+        # element modes too, entered with no operator at its edge or after the current turned)
+        self._scan = np.ascontiguousarray(np.column_stack([solved, solved]))
         for m in element_modes:
-            self._scan[m] = element_ring_level if m >= 3 else 0
+            self._scan[m, 0] = element_ring_level if m >= 3 else 0
         outputs = model.outputs
         self._thresholds = np.array(hyst.thresholds_v, dtype=np.float64)
         self._slopes = np.array(hyst.slopes_f, dtype=np.float64)
