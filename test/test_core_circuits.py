@@ -151,7 +151,7 @@ def test_the_element_as_a_capacitor_gives_the_powers_of_the_element_solved_in_fi
     """Where its current keeps one sign, the hysteresis element is the exact capacitor of its
     operators at their edges, ``v_h`` a state (ELEMENT_MODES); solved block by block there too
     (RING_BLOCKS a ring period, H / 2^COND_LEVEL while the bridge conducts), it gives the same
-    powers, to 5e-5 on this sine."""
+    powers, to 6e-5 on this sine; the exact one's stack balance closes to rounding (1e-10)."""
     from piezo_bench.core import circuits
 
     circuit = CircuitParams(circuit=name, dc_load='resistor')
@@ -166,14 +166,16 @@ def test_the_element_as_a_capacitor_gives_the_powers_of_the_element_solved_in_fi
     monkeypatch.setitem(circuits.ELEMENT_MODES, name, ())
     solved = run()
     np.testing.assert_allclose(exact[:2], solved[:2], rtol=2e-4)
-    assert exact[2] < 1e-5
+    assert exact[2] < 1e-8
 
 
 def test_a_ring_whose_drive_the_dead_band_takes_does_not_start() -> None:
     """A switching instant at which ``v_p`` is smaller than the way ``v_h`` has to go through the
     element's dead band before any charge moves: the element blocks, ``v_p`` goes to 0 with no
     current, and no ring starts. On a 4 N swing (``v_p`` within 0.05 V, the narrowest band
-    2 x 0.094 V) SECE harvests nothing with hysteresis, and without it does."""
+    2 x 0.094 V) SECE harvests nothing with hysteresis, and without it does. The series SSHI's
+    ring is driven by what ``v_p`` has beyond the bridge's clamp (0.4 V on an empty storage): on
+    a 40 N swing (``v_p`` to 0.45 V) it too rings only without hysteresis."""
     weak = SineExcitation(104.0, 2.0, 100.0)
     with_band = simulate_utm(weak, 2.0, circuit=CircuitParams('sece'))
     assert with_band.circuit is not None
@@ -183,6 +185,15 @@ def test_a_ring_whose_drive_the_dead_band_takes_does_not_start() -> None:
     linear = simulate_utm(weak, 2.0, transducer=LINEAR, circuit=CircuitParams('sece'))
     assert linear.circuit is not None
     assert linear.circuit['P_into_storage_W'] > 0.0  # type: ignore[operator]
+    beyond_clamp = SineExcitation(140.0, 2.0, 100.0)
+    series = simulate_utm(beyond_clamp, 2.0, circuit=CircuitParams('sshi_series'))
+    assert series.circuit is not None
+    assert series.circuit['P_switch_W'] == 0.0
+    assert series.circuit['P_into_storage_W'] == 0.0
+    assert 0.44 < np.max(np.abs(series.signals['voltage'])) < 0.46
+    series_linear = simulate_utm(beyond_clamp, 2.0, transducer=LINEAR, circuit=CircuitParams('sshi_series'))
+    assert series_linear.circuit is not None
+    assert series_linear.circuit['P_switch_W'] > 0.0  # type: ignore[operator]
 
 
 @pytest.mark.parametrize(
