@@ -536,9 +536,7 @@ class CircuitSimulator:
         hyst = model.outputs.hysteresis
         hysteresis = hyst.n_operators > 0
         # v_h a state where the element's current keeps its sign (see RING_BLOCKS_ELEMENT)
-        element_modes = ELEMENT_MODES[model.params.circuit]
-        if not hysteresis:
-            element_modes = ()
+        element_modes = ELEMENT_MODES[model.params.circuit] if hysteresis else ()
         # rings are scanned in blocks of at most an eighth of their period, so that a ring
         # that starts and ends inside one sub-step is still seen to end
         blocks = RING_BLOCKS_LINEAR
@@ -549,16 +547,17 @@ class CircuitSimulator:
         def ring_level_of(blocks: float) -> int:
             return max(0, math.ceil(math.log2(sub_s / (model.ring_period_s / blocks)))) if rings else 0
 
-        ring_level = ring_level_of(blocks)  # v_h solved in the ring's blocks
+        # the finest scan is a ring's with v_h solved (which every ring may need at times; the
+        # element's RING_BLOCKS_ELEMENT is coarser)
+        ring_level = ring_level_of(blocks)
         element_ring_level = ring_level_of(RING_BLOCKS_ELEMENT) if element_modes else ring_level
-        finest_ring = max(element_ring_level, ring_level if rings else 0)  # (v_h solved in a ring too, at times)
-        if finest_ring > MAX_RING_LEVEL:
+        if ring_level > MAX_RING_LEVEL:
             msg = (
                 f'inversion_inductance_h = {model.params.inversion_inductance_h!r} H rings in '
                 f'{model.ring_period_s:.3g} s, too short to resolve in a step of {sub_s:g} s'
             )
             raise ParameterError(msg)
-        levels = max(MIN_EVENT_LEVELS, finest_ring + EVENT_LEVELS_BELOW_RING)
+        levels = max(MIN_EVENT_LEVELS, ring_level + EVENT_LEVELS_BELOW_RING)
         systems, weights, charges = list(model.systems), list(model.flow_weights), list(model.charge_rows)
         n_modes = len(systems)
         n_masks = 1 << hyst.n_operators
