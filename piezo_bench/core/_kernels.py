@@ -687,6 +687,15 @@ def _reversed(hyst: np.ndarray, z: np.ndarray) -> bool:
 
 
 @njit(cache=True, inline='always')
+def _event_at(
+    guards: np.ndarray, actions: np.ndarray, m: int, z: np.ndarray, n_check: int, skip: int, hyst: np.ndarray
+) -> bool:
+    """Does anything end the segment at ``z``: a guard of mode ``m`` (`_first_crossed`), or, where
+    ``v_h`` is a state, its next kink (`_kinked`) or its turning back (`_reversed`)?"""
+    return _first_crossed(guards, actions, m, z, n_check, skip) >= 0 or _kinked(hyst, z) or _reversed(hyst, z)
+
+
+@njit(cache=True, inline='always')
 def _crossed(
     guards: np.ndarray,
     actions: np.ndarray,
@@ -716,7 +725,7 @@ def _crossed(
     state, its next kink counts as a guard (`_kinked`), and so does its turning back (`_reversed`).
     """
     if hyst[0] == 0.0:
-        return _first_crossed(guards, actions, m, zb, n_check, skip) >= 0 or _kinked(hyst, zb) or _reversed(hyst, zb)
+        return _event_at(guards, actions, m, zb, n_check, skip, hyst)
     vh, qp, dv_walk, walked_s, q, qe = hyst[1], hyst[2], hyst[3], hyst[4], hyst[5], hyst[6]
     slope = qe / walked_s
     pref = _preferred_vh(hyst, rows, m, zb, vh)
@@ -867,7 +876,6 @@ def _circuit_steps(
     z0, z, z_seg, e, zb, eb, ztmp = vectors[0], vectors[1], vectors[2], vectors[3], vectors[4], vectors[5], vectors[6]
     hyst[7] = 1.0 if kind in (KIND_BRIDGE, KIND_SSHI_PARALLEL) else 0.0
     hyst[8] = i_vh
-    hyst[9] = 0.0  # v_h's direction where it is a state (see `_kinked`), its next kink in hyst[10]
     for c in range(nz):
         rows[0, c] = voltage_row[c]
         rows[1, c] = clamp_row[c]
@@ -1012,11 +1020,7 @@ def _circuit_steps(
                         for a in range(nz):
                             zb[a] += dv * phi_t[tab, seg_level, i_dvh, a]
                     z[i_dvh] = dv
-                    whole = not check or (
-                        _first_crossed(guards, actions, mode, zb, n_check, skip) < 0
-                        and not _kinked(hyst, zb)
-                        and not _reversed(hyst, zb)
-                    )
+                    whole = not check or not _event_at(guards, actions, mode, zb, n_check, skip, hyst)
                 if whole:
                     _fill(acc, 0.0)
                     # the block's charge: q_base had dv_h's term (the last) at 0, so this is the same sum
@@ -1127,15 +1131,7 @@ def _circuit_steps(
                 else:
                     qp += acc[nf]
                 if not whole and (
-                    reached < seg_end
-                    or (
-                        check
-                        and (
-                            _first_crossed(guards, actions, mode, z, n_check, skip) >= 0
-                            or _kinked(hyst, z)
-                            or _reversed(hyst, z)
-                        )
-                    )
+                    reached < seg_end or (check and _event_at(guards, actions, mode, z, n_check, skip, hyst))
                 ):
                     g = _first_crossed(guards, actions, mode, z, n_check, skip)
                     if g >= 0:
@@ -1145,9 +1141,9 @@ def _circuit_steps(
                             n_events = -1  # a ring's end: what chattered in it is over, count anew
                         if nxt >= 0:
                             mode = nxt
-                            # v_h a state from here if an operator moves with it (else solved until one does)
-                            mask = _engaged(play_state, thresholds, slopes, vh, element_dir[mode])
-                        elif mask != 0:  # the same mode: an operator engaged in the same tick joins
+                        if nxt >= 0 or mask != 0:
+                            # v_h a state from here if an operator moves with it (else solved until one
+                            # does); in the same mode, an operator engaged in the same tick joins
                             mask = _engaged(play_state, thresholds, slopes, vh, element_dir[mode])
                         if has_hysteresis and mask == 0 and (mode in (1, 2) or mode >= 5 or action == ACTION_BURST):
                             # the bridge has just closed onto the storage (alone, or beside a
