@@ -21,6 +21,8 @@ __all__ = [
     'KIND_SECE',
     'KIND_SSHI_PARALLEL',
     'KIND_SSHI_SERIES',
+    'PIECE_BITS',
+    'PIECE_MULTIPLES',
 ]
 
 ACTION_NONE = -1
@@ -38,3 +40,9 @@ ACTION_BROWNOUT = -7
 CC_INDUCTANCE, CC_EFFICIENCY, CC_STORAGE_F, CC_BURST_J, CC_BATTERY, CC_MIN_SWING, CC_KIND, CC_SUPPLY = range(8)
 #: ``CC_KIND`` values: how a switching instant starts a ring.
 KIND_BRIDGE, KIND_SSHI_PARALLEL, KIND_SSHI_SERIES, KIND_SECE = range(4)
+#: A circuit's energy forms are tabled by *piece*: ``k`` consecutive blocks of ``2^(PIECE_BITS g)``
+#: ticks (the finest block), ``k = 1..PIECE_MULTIPLES``, at index ``g PIECE_MULTIPLES + k - 1``.
+#: The blocks an event's walk takes are the binary digits of its length in ticks; their
+#: energies are taken a base-16 digit at a time, one form for up to four blocks.
+PIECE_BITS = 4
+PIECE_MULTIPLES = (1 << PIECE_BITS) - 1

@@ -37,6 +37,8 @@ from ._circuit_codes import (
     KIND_BRIDGE,
     KIND_SSHI_PARALLEL,
     KIND_SSHI_SERIES,
+    PIECE_BITS,
+    PIECE_MULTIPLES,
 )
 
 _Function = TypeVar('_Function', bound=Callable[..., Any])
@@ -323,9 +325,10 @@ def _steps(
 # A circuit model has modes (diodes off / conducting, inductor ring); in each the plant and
 # the circuit are one linear FOH system over ``z = [s, (supply), i_L, V_s, u_known, 1, v_h,
 # du_known, 0, dv_h]`` (the sensor node's supply state, 1 while it runs, with that DC load
-# only). ``phi_t[t, l]``, ``charge[t, l]`` and ``forms[t, l]`` are the exact transition
-# (transposed: ``phi_t[t, l, c]`` is its column ``c``), terminal-charge row and energy forms
-# of table ``t`` (a mode's, see `run_circuit_steps`) over ``H / 2^l`` (``H`` one sub-step).
+# only). ``phi_t[t, l]`` and ``charge[t, l]`` are the exact transition (transposed:
+# ``phi_t[t, l, c]`` is its column ``c``) and terminal-charge row of table ``t`` (a mode's, see
+# `run_circuit_steps`) over ``H / 2^l`` (``H`` one sub-step), ``forms[t, p]`` its energy forms
+# over piece ``p`` (`_circuit_codes.PIECE_BITS`: up to 15 blocks of one base-16 digit).
 # A mode's guards are rows over ``z``; a guard is crossed where its value becomes > 0, which
 # is located to ``H / 2^L`` by bisection on these binary steps, and the step restarts there
 # in the next mode. Guard actions: >= 0 the next mode; ACTION_TRANSFER (SECE: the inductor's
@@ -456,59 +459,54 @@ def _propagate(
 def _flush_energies(
     forms: np.ndarray, active: np.ndarray, gram: np.ndarray, key: np.ndarray, out: np.ndarray, row: int
 ) -> None:
-    """Add to ``out[row]`` the energies of the blocks gathered in ``gram`` (see `_accumulate`)."""
+    """Add to ``out[row]`` the energies of the pieces gathered in ``gram`` (see `_gather_energies`).
+
+    Each flow's ``W_f : gram`` is summed down the columns first, into ``gram``'s last row: the
+    columns are independent sums, which vectorise (one running total would be a chain of
+    dependent additions, which numba's floating point, without fastmath, cannot reorder). The
+    loops run over whole rows from 0, where numba's indices need no wrap-around for negative
+    values (a row from its diagonal needs it at every element, and does not vectorise)."""
     if key[2] == 0:
         return
-    m, lv = key[0], key[1]
-    nz = gram.shape[0]
+    m, pc = key[0], key[1]
+    nz = gram.shape[1]
+    columns = nz  # the scratch row
     for f in range(forms.shape[2]):
         if not active[m, f]:
             continue
-        total = 0.0
+        for b in range(nz):
+            gram[columns, b] = 0.0
         for a in range(nz):
-            for b in range(a, nz):
-                total += forms[m, lv, f, a, b] * gram[a, b]
+            for b in range(nz):
+                gram[columns, b] += forms[m, pc, f, a, b] * gram[a, b]
+        total = 0.0
+        for b in range(nz):
+            total += gram[columns, b]
         out[row, f] += total
     for a in range(nz):
-        for b in range(a, nz):
+        for b in range(nz):
             gram[a, b] = 0.0
     key[2] = 0
 
 
 @njit(cache=True, inline='always')
 def _accumulate(
-    forms: np.ndarray,
-    active: np.ndarray,
-    charge: np.ndarray,
-    m: int,
-    lv: int,
-    z: np.ndarray,
-    e: np.ndarray,
-    track: bool,
-    acc: np.ndarray,
-    energies: bool,
-    gram: np.ndarray,
-    key: np.ndarray,
-    out: np.ndarray,
-    row: int,
+    charge: np.ndarray, m: int, lv: int, z: np.ndarray, e: np.ndarray, track: bool, acc: np.ndarray
 ) -> None:
-    """Account the block of table ``m`` at level ``lv`` that starts at ``z``: into ``acc`` its
-    terminal charge (``acc[nf]``) and, when ``track``, that charge's sensitivity to ``dv_h``
-    (``acc[nf + 1]``); when ``energies``, its energies into ``out[row]``.
-
-    A block's energy in flow ``f`` is ``z^T W_f z`` (``W_f = forms[m, lv, f]``, symmetric), so
-    the blocks of one mode and level are summed as ``sum_f W_f : sum_k z_k z_k^T``: ``gram``
-    gathers the upper triangle of the second sum (off-diagonal terms twice) for the blocks of
-    ``key = [m, lv, any]``, and `_flush_energies` applies the forms once, when the mode or
-    level changes and at the end of every sample interval. ``active[m, f]``: flow ``f`` is not
-    identically zero in table ``m``.
-    """
-    nf = forms.shape[2]
-    acc[nf] += _dot3(charge, m, lv, z)
+    """Account into ``acc`` the terminal charge of the block of table ``m`` at level ``lv`` that
+    starts at ``z`` (``acc[-4]``) and, when ``track``, that charge's sensitivity to ``dv_h``
+    (``acc[-3]``; the last two are the sensor's wakes and the events)."""
+    nq = acc.size - 4
+    acc[nq] += _dot3(charge, m, lv, z)
     if track:
-        acc[nf + 1] += _dot3(charge, m, lv, e)
-    if energies:
-        _gather_energies(forms, active, m, lv, z, gram, key, out, row)
+        acc[nq + 1] += _dot3(charge, m, lv, e)
+
+
+@njit(cache=True, inline='always')
+def _piece_of_level(levels: int, lv: int) -> int:
+    """The piece (see `_circuit_codes.PIECE_BITS`) of one block at level ``lv`` of ``levels``."""
+    bit = levels - lv
+    return (bit // PIECE_BITS) * PIECE_MULTIPLES + (1 << (bit % PIECE_BITS)) - 1
 
 
 @njit(cache=True, inline='always')
@@ -516,28 +514,78 @@ def _gather_energies(
     forms: np.ndarray,
     active: np.ndarray,
     m: int,
-    lv: int,
+    pc: int,
     z: np.ndarray,
     gram: np.ndarray,
     key: np.ndarray,
     out: np.ndarray,
     row: int,
 ) -> None:
-    """The energies of `_accumulate`: the block of table ``m`` at level ``lv`` from ``z`` into ``gram``."""
-    if key[2] != 0 and (key[0] != m or key[1] != lv):
+    """Gather the energies of piece ``pc`` of table ``m`` from ``z`` (into ``out[row]``, in time).
+
+    A piece's energy in flow ``f`` is ``z^T W_f z`` (``W_f = forms[m, pc, f]``, symmetric), so
+    the pieces of one table and length are summed as ``sum_f W_f : sum_k z_k z_k^T``: ``gram``
+    gathers the second sum (see `_flush_energies` for why the whole of it) for the pieces of
+    ``key = [m, pc, any]``, and `_flush_energies` applies the forms once, when the table or
+    piece changes and at the end of every sample interval (``gram`` has one row more, its
+    scratch). ``active[m, f]``: flow ``f`` is not identically zero in table ``m``.
+    """
+    if key[2] != 0 and (key[0] != m or key[1] != pc):
         _flush_energies(forms, active, gram, key, out, row)
     key[0] = m
-    key[1] = lv
+    key[1] = pc
     key[2] = 1
-    nz = z.size
-    for a in range(nz):
+    for a in range(z.size):
         za = z[a]
         if za == 0.0:
             continue
-        gram[a, a] += za * za
-        twice = 2.0 * za
-        for b in range(a + 1, nz):
-            gram[a, b] += twice * z[b]
+        for b in range(z.size):
+            gram[a, b] += za * z[b]
+
+
+@njit(cache=True, inline='always')
+def _end_piece(
+    forms: np.ndarray,
+    active: np.ndarray,
+    m: int,
+    piece: np.ndarray,
+    piece_z: np.ndarray,
+    gram: np.ndarray,
+    key: np.ndarray,
+    out: np.ndarray,
+    row: int,
+) -> None:
+    """Gather the piece a walk has open (``piece = [digit, blocks]``, from ``piece_z``), if any."""
+    if piece[1] > 0:
+        _gather_energies(forms, active, m, piece[0] * PIECE_MULTIPLES + piece[1] - 1, piece_z, gram, key, out, row)
+        piece[1] = 0
+
+
+@njit(cache=True, inline='always')
+def _add_to_piece(
+    forms: np.ndarray,
+    active: np.ndarray,
+    m: int,
+    bit: int,
+    z: np.ndarray,
+    piece: np.ndarray,
+    piece_z: np.ndarray,
+    gram: np.ndarray,
+    key: np.ndarray,
+    out: np.ndarray,
+    row: int,
+) -> None:
+    """A walk of table ``m`` takes a block of ``2^bit`` ticks from ``z``: into the open piece if it
+    has the same digit and room, else the open piece is gathered and this block opens one."""
+    digit = bit // PIECE_BITS
+    blocks = 1 << (bit % PIECE_BITS)
+    if piece[1] > 0 and piece[0] == digit and piece[1] + blocks <= PIECE_MULTIPLES:
+        piece[1] += blocks
+        return
+    _end_piece(forms, active, m, piece, piece_z, gram, key, out, row)
+    piece[0] = digit
+    piece[1] = blocks
+    _copy(z, piece_z)
 
 
 @njit(cache=True, inline='always')
@@ -804,8 +852,9 @@ def run_circuit_steps(
         phi_t, charge, forms, active, guards, actions, scan_level, table_of, element_dir, constants, force_row,
         voltage_row, clamp_row, known, state, hyst_state, play_state, thresholds, slopes, mode_state, detector,
         substeps, step_s, has_hysteresis, stored_diag, out_states, out_hyst, out_energy, out_dissipated, out_stored,
-        out_mode, out_counts, np.zeros((7, nz)), np.zeros(forms.shape[2] + 4), np.zeros((nz, nz)),
-        np.zeros(3, dtype=np.int64), np.zeros(HYST_SLOTS), np.empty((2, nz)), np.empty(n_kinks), np.empty(n_kinks),
+        out_mode, out_counts, np.zeros((8, nz)), np.zeros(forms.shape[2] + 4), np.zeros((nz + 1, nz)),
+        np.zeros(3, dtype=np.int64), np.zeros(2, dtype=np.int64), np.zeros(HYST_SLOTS), np.empty((2, nz)),
+        np.empty(n_kinks), np.empty(n_kinks),
         np.zeros(actions.shape[0], dtype=np.bool_), np.zeros(phi_t.shape[0], dtype=np.bool_),
     )  # fmt: skip
 
@@ -848,6 +897,7 @@ def _circuit_steps(
     acc: np.ndarray,
     gram: np.ndarray,
     gram_key: np.ndarray,
+    piece: np.ndarray,
     hyst: np.ndarray,
     rows: np.ndarray,
     kinks: np.ndarray,
@@ -855,8 +905,9 @@ def _circuit_steps(
     guarded: np.ndarray,
     carries: np.ndarray,
 ) -> None:
-    """`run_circuit_steps`' loop, with its scratch arrays: ``vectors`` the seven state vectors of
-    a segment's walk (``z0 z z_seg e zb eb ztmp``), ``guarded[m]`` whether mode ``m`` has a guard
+    """`run_circuit_steps`' loop, with its scratch arrays: ``vectors`` the eight state vectors of
+    a segment's walk (``z0 z z_seg e zb eb ztmp`` and the start of its open piece), ``piece``
+    that piece (`_add_to_piece`), ``guarded[m]`` whether mode ``m`` has a guard
     to watch (the off mode of SECE and of the series SSHI has none but the sensor node's wake and
     brown-out), ``carries[t]`` whether current can flow through the terminals in table ``t`` (its
     charge rows are not all zero), the rest as named there."""
@@ -874,6 +925,7 @@ def _circuit_steps(
     levels = phi_t.shape[1] - 1
     total_ticks = np.int64(1) << levels
     z0, z, z_seg, e, zb, eb, ztmp = vectors[0], vectors[1], vectors[2], vectors[3], vectors[4], vectors[5], vectors[6]
+    piece_z = vectors[7]
     hyst[7] = 1.0 if kind in (KIND_BRIDGE, KIND_SSHI_PARALLEL) else 0.0
     hyst[8] = i_vh
     for c in range(nz):
@@ -1025,7 +1077,8 @@ def _circuit_steps(
                     _fill(acc, 0.0)
                     # the block's charge: q_base had dv_h's term (the last) at 0, so this is the same sum
                     acc[nf] += q_base + charge[tab, seg_level, i_dvh] * dv
-                    _gather_energies(forms, active, tab, seg_level, z, gram, gram_key, out_energy, i)
+                    pc = _piece_of_level(levels, seg_level)
+                    _gather_energies(forms, active, tab, pc, z, gram, gram_key, out_energy, i)
                     _copy(zb, z)
                     reached = seg_end
                 else:
@@ -1072,10 +1125,12 @@ def _circuit_steps(
                                         kinks, g_scratch, ztmp, n_check, skip,
                                     ):  # fmt: skip
                                         continue  # the crossing is in this block: try its first half
-                                _accumulate(
-                                    forms, active, charge, tab, step, z, e, trial, acc, not trial, gram, gram_key,
-                                    out_energy, i,
-                                )  # fmt: skip
+                                _accumulate(charge, tab, step, z, e, trial, acc)
+                                if not trial:  # the energies a digit of the walked ticks at a time
+                                    _add_to_piece(
+                                        forms, active, tab, levels - step, z, piece, piece_z, gram, gram_key,
+                                        out_energy, i,
+                                    )  # fmt: skip
                                 _copy(zb, z)
                                 if trial:
                                     _copy(eb, e)
@@ -1088,6 +1143,7 @@ def _circuit_steps(
                                 break
                         reached = wt
                         if not trial:
+                            _end_piece(forms, active, tab, piece, piece_z, gram, gram_key, out_energy, i)
                             break
                         walked_s = (reached - tick) * tick_s
                         slope = acc[nf + 1] / walked_s

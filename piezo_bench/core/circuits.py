@@ -61,6 +61,8 @@ from ._circuit_codes import (
     KIND_SECE,
     KIND_SSHI_PARALLEL,
     KIND_SSHI_SERIES,
+    PIECE_BITS,
+    PIECE_MULTIPLES,
 )
 from .errors import ParameterError, require_positive
 from .kernels import run_circuit_steps
@@ -437,33 +439,52 @@ def _cached_level_tables(
 def _level_tables(
     system: FohSystem, weights: tuple[FloatArray, ...], charge_row: FloatArray, step_s: float, levels: int
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Transition, terminal-charge row and energy forms over ``step_s / 2^l``, l = 0..levels.
+    """Transition and terminal-charge row over ``step_s / 2^l``, l = 0..levels, and the energy
+    forms by piece (``_circuit_codes.PIECE_BITS``): ``k`` blocks of ``2^(4 g)`` ticks.
 
     The finest level is discretised directly; coarser ones double it exactly
     (``Gamma(2h) = Gamma(h) + Phi(h) Gamma(h)``, ``W(2h) = W(h) + Phi(h)^T W(h) Phi(h)``),
     with each level's own ``Phi`` from its exponential (a squared near-identity would lose
-    the digits a fine step's change lives in).
+    the digits a fine step's change lives in). A piece of ``k`` blocks is its binary digits'
+    blocks in turn, the largest first: ``W(a + b) = W(a) + Phi(a)^T W(b) Phi(a)``.
     """
     a_aug = system.augmented()
     nz = a_aug.shape[0]
     finest = discretise_foh(system, step_s / 2**levels, list(weights))
     phi = np.empty((levels + 1, nz, nz))
     charge = np.empty((levels + 1, nz))
-    forms = np.empty((levels + 1, len(weights), nz, nz))
+    level_forms = np.zeros((levels + 1, len(weights), nz, nz))
     phi[levels] = finest.transition
     integral = finest.integral
     charge[levels] = charge_row @ integral
-    forms[levels] = finest.quadratic_forms
+    level_forms[levels] = finest.quadratic_forms
     exponentials = expm_of_multiples(a_aug, [step_s / 2**lv for lv in range(levels)])
     flowing = [f for f, w in enumerate(weights) if np.any(w)]  # (the others are zero at every level)
-    forms[:levels] = 0.0
     for lv in range(levels - 1, -1, -1):
         p = phi[lv + 1]
         integral = integral + p @ integral
         charge[lv] = charge_row @ integral
-        forms[lv, flowing] = forms[lv + 1, flowing] + np.einsum('ba,fbc,cd->fad', p, forms[lv + 1, flowing], p)
+        level_forms[lv, flowing] = level_forms[lv + 1, flowing] + _moved(p, level_forms[lv + 1, flowing])
         phi[lv] = exponentials[lv]
+    digits = levels // PIECE_BITS + 1
+    forms = np.zeros((digits * PIECE_MULTIPLES, len(weights), nz, nz))
+    for g in range(digits):
+        for k in range(1, PIECE_MULTIPLES + 1):
+            top = k.bit_length() - 1  # the piece's first block: 2^(4 g + top) ticks
+            lv = levels - PIECE_BITS * g - top
+            if lv < 0:
+                break  # longer than the sub-step
+            here = g * PIECE_MULTIPLES + k - 1
+            forms[here] = level_forms[lv]
+            rest = k - (1 << top)
+            if rest:
+                forms[here, flowing] += _moved(phi[lv], forms[g * PIECE_MULTIPLES + rest - 1, flowing])
     return phi, charge, forms
+
+
+def _moved(p: FloatArray, forms: FloatArray) -> FloatArray:
+    """``Phi^T W_f Phi`` for each form ``W_f`` of ``forms``: the forms of what follows a block ``Phi``."""
+    return np.asarray(p.T @ forms @ p)  # (matmul broadcasts over the flows; einsum's three operands are slow)
 
 
 @dataclass
