@@ -84,14 +84,23 @@ def expm_of_multiples(a: FloatArray, scales: list[float]) -> list[FloatArray]:
 
 
 def _balance(a: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``(D^-1 A D, diag D)`` with ``D`` powers of two equalising off-diagonal row and column norms."""
+    """``(D^-1 A D, diag D)`` with ``D`` powers of two equalising off-diagonal row and column norms.
+
+    The norms are summed once and then kept up to date as states are scaled (by powers of
+    two, so the scaled entries are exact): an index's sums in Python floats, the others by
+    one vector update per scaling, instead of two array sums for every index of every sweep.
+    """
     a = a.copy()
-    d = np.ones(a.shape[0])
+    n = a.shape[0]
+    d = np.ones(n)
+    magnitude = np.abs(a)
+    np.fill_diagonal(magnitude, 0.0)
+    columns = magnitude.sum(axis=0)
+    rows = magnitude.sum(axis=1)
     for _ in range(64):
         changed = False
-        for i in range(a.shape[0]):
-            column = float(np.sum(np.abs(a[:, i]))) - abs(a[i, i])
-            row = float(np.sum(np.abs(a[i, :]))) - abs(a[i, i])
+        for i in range(n):
+            column, row = float(columns[i]), float(rows[i])
             if column == 0.0 or row == 0.0:
                 continue
             f = 2.0 ** round(0.5 * math.log2(row / column))
@@ -99,6 +108,12 @@ def _balance(a: FloatArray) -> tuple[FloatArray, FloatArray]:
                 a[:, i] *= f
                 a[i, :] /= f
                 d[i] *= f
+                rows += magnitude[:, i] * (f - 1.0)  # every row's entry in column i, times f
+                columns += magnitude[i, :] * (1.0 / f - 1.0)  # every column's entry in row i, over f
+                magnitude[:, i] *= f
+                magnitude[i, :] /= f
+                columns[i] = column * f
+                rows[i] = row / f
                 changed = True
         if not changed:
             break
