@@ -459,33 +459,46 @@ def _propagate(
 def _flush_energies(
     forms: np.ndarray, active: np.ndarray, gram: np.ndarray, key: np.ndarray, out: np.ndarray, row: int
 ) -> None:
-    """Add to ``out[row]`` the energies of the pieces gathered in ``gram`` (see `_gather_energies`).
+    """Add to ``out[row]`` the energies of the pieces gathered (see `_gather_energies`).
 
-    Each flow's ``W_f : gram`` is summed down the columns first, into ``gram``'s last row: the
-    columns are independent sums, which vectorise (one running total would be a chain of
-    dependent additions, which numba's floating point, without fastmath, cannot reorder). The
-    loops run over whole rows from 0, where numba's indices need no wrap-around for negative
-    values (a row from its diagonal needs it at every element, and does not vectorise)."""
-    if key[2] == 0:
+    Each flow's ``W_f : gram`` (or, for one piece, ``W_f z``) is summed down the columns first,
+    into ``gram``'s scratch row: the columns are independent sums, which vectorise (one
+    running total would be a chain of dependent additions, which numba's floating point,
+    without fastmath, cannot reorder). The loops run over whole rows from 0, where numba's
+    indices need no wrap-around for negative values (a row from its diagonal needs it at
+    every element, and does not vectorise)."""
+    count = key[2]
+    if count == 0:
         return
     m, pc = key[0], key[1]
     nz = gram.shape[1]
-    columns = nz  # the scratch row
+    columns, first = nz, nz + 1  # the scratch row, the first piece's z
     for f in range(forms.shape[2]):
         if not active[m, f]:
             continue
         for b in range(nz):
             gram[columns, b] = 0.0
+        total = 0.0
+        if count == 1:  # z^T W_f z, the rows of z's zeros left out
+            for a in range(nz):
+                za = gram[first, a]
+                if za == 0.0:
+                    continue
+                for b in range(nz):
+                    gram[columns, b] += forms[m, pc, f, a, b] * za
+            for b in range(nz):
+                total += gram[columns, b] * gram[first, b]
+        else:
+            for a in range(nz):
+                for b in range(nz):
+                    gram[columns, b] += forms[m, pc, f, a, b] * gram[a, b]
+            for b in range(nz):
+                total += gram[columns, b]
+        out[row, f] += total
+    if count > 1:
         for a in range(nz):
             for b in range(nz):
-                gram[columns, b] += forms[m, pc, f, a, b] * gram[a, b]
-        total = 0.0
-        for b in range(nz):
-            total += gram[columns, b]
-        out[row, f] += total
-    for a in range(nz):
-        for b in range(nz):
-            gram[a, b] = 0.0
+                gram[a, b] = 0.0
     key[2] = 0
 
 
@@ -523,24 +536,37 @@ def _gather_energies(
 ) -> None:
     """Gather the energies of piece ``pc`` of table ``m`` from ``z`` (into ``out[row]``, in time).
 
-    A piece's energy in flow ``f`` is ``z^T W_f z`` (``W_f = forms[m, pc, f]``, symmetric), so
-    the pieces of one table and length are summed as ``sum_f W_f : sum_k z_k z_k^T``: ``gram``
-    gathers the second sum (see `_flush_energies` for why the whole of it) for the pieces of
-    ``key = [m, pc, any]``, and `_flush_energies` applies the forms once, when the table or
-    piece changes and at the end of every sample interval (``gram`` has one row more, its
-    scratch). ``active[m, f]``: flow ``f`` is not identically zero in table ``m``.
+    A piece's energy in flow ``f`` is ``z^T W_f z`` (``W_f = forms[m, pc, f]``), so the pieces
+    of one table and length are summed as ``sum_f W_f : sum_k z_k z_k^T``: ``gram`` gathers the
+    second sum (see `_flush_energies` for why the whole of it) for the ``key[2]`` pieces of
+    ``key = [m, pc, count]``, and `_flush_energies` applies the forms once, when the table or
+    piece changes and at the end of every sample interval. A piece alone under its key (most
+    of an event's, and the one block of most intervals) is kept as its ``z`` in ``gram``'s
+    last row and taken as ``z^T W_f z`` (the row before is the flush's scratch). ``active[m,
+    f]``: flow ``f`` is not identically zero in table ``m``.
     """
     if key[2] != 0 and (key[0] != m or key[1] != pc):
         _flush_energies(forms, active, gram, key, out, row)
     key[0] = m
     key[1] = pc
-    key[2] = 1
-    for a in range(z.size):
+    nz = z.size
+    first = nz + 1
+    if key[2] == 0:
+        for a in range(nz):
+            gram[first, a] = z[a]
+        key[2] = 1
+        return
+    for a in range(nz):  # (the rows of z's zeros left out)
+        if key[2] == 1:
+            za = gram[first, a]
+            if za != 0.0:
+                for b in range(nz):
+                    gram[a, b] += za * gram[first, b]
         za = z[a]
-        if za == 0.0:
-            continue
-        for b in range(z.size):
-            gram[a, b] += za * z[b]
+        if za != 0.0:
+            for b in range(nz):
+                gram[a, b] += za * z[b]
+    key[2] += 1
 
 
 @njit(cache=True, inline='always')
@@ -852,7 +878,7 @@ def run_circuit_steps(
         phi_t, charge, forms, active, guards, actions, scan_level, table_of, element_dir, constants, force_row,
         voltage_row, clamp_row, known, state, hyst_state, play_state, thresholds, slopes, mode_state, detector,
         substeps, step_s, has_hysteresis, stored_diag, out_states, out_hyst, out_energy, out_dissipated, out_stored,
-        out_mode, out_counts, np.zeros((8, nz)), np.zeros(forms.shape[2] + 4), np.zeros((nz + 1, nz)),
+        out_mode, out_counts, np.zeros((8, nz)), np.zeros(forms.shape[2] + 4), np.zeros((nz + 2, nz)),
         np.zeros(3, dtype=np.int64), np.zeros(2, dtype=np.int64), np.zeros(HYST_SLOTS), np.empty((2, nz)),
         np.empty(n_kinks), np.empty(n_kinks),
         np.zeros(actions.shape[0], dtype=np.bool_), np.zeros(phi_t.shape[0], dtype=np.bool_),
