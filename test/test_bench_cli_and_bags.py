@@ -170,6 +170,49 @@ def test_the_main_job_runs_the_nodes_prints_the_report_and_leaves_a_bag(
     assert config['seed'] == 1
 
 
+def test_the_recorder_holds_the_last_frame_until_the_runs_configuration_is_in_the_bag(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    """The latched ``/bench/config`` can reach the recorder after a short run's frames (a slow
+    discovery: seen once in the whole suite, and the replay of that bag ran the default
+    circuit). The runner's recorder credits no frame (the last one ends the run) before the
+    configuration is in the bag too."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String, UInt64
+
+    from piezo_bench.bench.report import stored_report_and_config
+    from piezo_bench.frames import Frame, encode_cdr
+    from piezo_bench.nodes.recorder import RecorderNode
+
+    bag = tmp_path / 'bag'
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
+    try:
+        overrides = [
+            Parameter('bag_path', value=str(bag)),
+            Parameter('wait_for_config', value=True),
+            Parameter('credit_topics', value=['/road/height']),
+        ]
+        recorder = RecorderNode(context=context, parameter_overrides=overrides)
+        for sequence in range(2):
+            frame = Frame(sequence, sequence * 0.1, 1e-3, ('height_m',), np.zeros((1, 100)))
+            recorder._frame_callback('/road/height')(encode_cdr(frame))
+        recorder._other_callback('/bench/end')(serialize_message(UInt64(data=2)))
+        recorder._other_callback('/efficiency/report')(serialize_message(String(data='{}')))
+        assert recorder.last_sequence == -1  # everything but the configuration: nothing is credited
+        config = json.dumps({'circuit': 'bridge'})
+        recorder._other_callback('/bench/config')(serialize_message(String(data=config)))
+        assert recorder.last_sequence == 1
+        recorder.close()
+        recorder.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    assert stored_report_and_config(bag) == ({}, {'circuit': 'bridge'})
+
+
 def test_a_recorder_hung_in_its_dds_teardown_is_ended_and_its_bag_stands(
     ros_env: dict[str, str], tmp_path: Path
 ) -> None:

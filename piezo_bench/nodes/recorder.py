@@ -68,6 +68,9 @@ class RecorderNode(BenchNode):
         everywhere = [t for t in FRAME_TOPICS if not TOPICS[t].circuit_only]  # a circuit's: the runner adds them
         credit = [str(t) for t in self._declare('credit_topics', everywhere, 'frame topics a frame needs')]
         live = bool(self._declare('live', False, 'serve the live view too (its parameters under live.)'))
+        wait_for_config = bool(
+            self._declare('wait_for_config', False, 'credit no frame before /bench/config is in the bag')
+        )
         if not bag_path:
             raise NodeStartupError('parameter bag_path is required')
         unknown = [t for t in topics if t not in TOPICS]
@@ -97,6 +100,11 @@ class RecorderNode(BenchNode):
         # the last frame is credited only once the final report is in the bag too
         self._wait_for_report = '/efficiency/report' in topics
         self._report_recorded = False
+        # where the run publishes its configuration (the bench runner does), no frame is credited
+        # before that is in the bag: a latched message that a slow discovery brings late would
+        # otherwise miss a short run's bag (the source waits for it a credit window at most)
+        self._wait_for_config = wait_for_config and '/bench/config' in topics
+        self._config_recorded = False
         self.enable_credits()
         for topic in topics:
             spec = TOPICS[topic]
@@ -130,6 +138,8 @@ class RecorderNode(BenchNode):
             self.bag.write(topic, self._sim_time_ns, raw)
             if topic == '/bench/config':
                 self._store_config(raw)
+                self._config_recorded = True
+                self._credit()
             elif topic == '/bench/end':
                 from rclpy.serialization import deserialize_message
 
@@ -183,6 +193,8 @@ class RecorderNode(BenchNode):
     def _credit(self) -> None:
         finished = min(self._done.values()) if self._done else -1
         is_last = self._total_frames is not None and finished >= self._total_frames - 1
+        if self._wait_for_config and not self._config_recorded:
+            return
         if is_last and self._wait_for_report and not self._report_recorded:
             finished -= 1
         if finished > self._credited:
