@@ -174,7 +174,7 @@ class BenchRunner:
                 {
                     'bag_path': str(self.bag),
                     'storage': self.bag_storage,
-                    'wait_for_config': True,  # the monitor publishes it (`BenchGraph`)
+                    'wait_for_config': True,  # this runner publishes it (`BenchGraph`)
                     'credit_topics': list(frame_topics_of(PIPELINES[self.scenario], circuit=self.with_circuit)),
                 }
             )

@@ -42,7 +42,8 @@ CC_INDUCTANCE, CC_EFFICIENCY, CC_STORAGE_F, CC_BURST_J, CC_BATTERY, CC_MIN_SWING
 KIND_BRIDGE, KIND_SSHI_PARALLEL, KIND_SSHI_SERIES, KIND_SECE = range(4)
 #: A circuit's energy forms are tabled by *piece*: ``k`` consecutive blocks of ``2^(PIECE_BITS g)``
 #: ticks (the finest block), ``k = 1..PIECE_MULTIPLES``, at index ``g PIECE_MULTIPLES + k - 1``.
-#: The blocks an event's walk takes are the binary digits of its length in ticks; their
-#: energies are taken a base-16 digit at a time, one form for up to four blocks.
+#: A walk takes aligned binary blocks (growing to the grid from an unaligned start, halving
+#: into an event); consecutive blocks within one base-16 digit, up to 15 of its units, share
+#: one piece, so an event's walk flushes a few forms, not one for each block.
 PIECE_BITS = 4
 PIECE_MULTIPLES = (1 << PIECE_BITS) - 1

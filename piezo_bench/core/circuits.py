@@ -470,10 +470,10 @@ def _level_tables(
     forms = np.zeros((digits * PIECE_MULTIPLES, len(weights), nz, nz))
     for g in range(digits):
         for k in range(1, PIECE_MULTIPLES + 1):
+            if k << (PIECE_BITS * g) > 1 << levels:
+                break  # longer than the sub-step
             top = k.bit_length() - 1  # the piece's first block: 2^(4 g + top) ticks
             lv = levels - PIECE_BITS * g - top
-            if lv < 0:
-                break  # longer than the sub-step
             here = g * PIECE_MULTIPLES + k - 1
             forms[here] = level_forms[lv]
             rest = k - (1 << top)
