@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -419,21 +420,73 @@ _TABLE_CACHE: dict[bytes, tuple[FloatArray, FloatArray, FloatArray]] = {}
 _TABLE_CACHE_SIZE = 128  # (a parallel SSHI's model has 21: 9 modes, 4 x 3 operator sets)
 
 
-def _cached_level_tables(
+#: The kernel's arrays of the models built lately, stacked from their tables (read, never
+#: written): stacking copies every table, ~17 MB of forms for a parallel SSHI, at each run.
+_STACKED_CACHE: dict[tuple[object, ...], tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]] = {}
+_STACKED_CACHE_SIZE = 4
+
+
+def _table_key(
     system: FohSystem, weights: tuple[FloatArray, ...], charge_row: FloatArray, step_s: float, levels: int
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    key = b''.join(
+) -> bytes:
+    return b''.join(
         [system.augmented().tobytes(), charge_row.tobytes()]
         + [w.tobytes() for w in weights]
         + [np.array([step_s, levels], dtype=np.float64).tobytes()]
     )
+
+
+def _cached_level_tables(
+    key: bytes,
+    system: FohSystem,
+    weights: tuple[FloatArray, ...],
+    charge_row: FloatArray,
+    step_s: float,
+    levels: int,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     tables = _TABLE_CACHE.get(key)
     if tables is None:
         tables = _level_tables(system, weights, charge_row, step_s, levels)
-        if len(_TABLE_CACHE) >= _TABLE_CACHE_SIZE:
-            _TABLE_CACHE.pop(next(iter(_TABLE_CACHE)))
-        _TABLE_CACHE[key] = tables
+        _remember(_TABLE_CACHE, key, tables, _TABLE_CACHE_SIZE)
     return tables
+
+
+def _stacked_tables(
+    systems: list[FohSystem],
+    weights: list[tuple[FloatArray, ...]],
+    charges: list[FloatArray],
+    step_s: float,
+    levels: int,
+    supply: int,
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """The kernel's ``phi_t``, ``charge``, ``forms`` and ``active`` for the tables of ``systems``;
+    ``supply`` the sensor node's supply state (-1 none), whose row is held exactly."""
+    keys = [_table_key(*args, step_s, levels) for args in zip(systems, weights, charges, strict=True)]
+    key = (*keys, supply)
+    stacked = _STACKED_CACHE.get(key)
+    if stacked is not None:
+        return stacked
+    tables = [
+        _cached_level_tables(k, system, weight, charge, step_s, levels)
+        for k, system, weight, charge in zip(keys, systems, weights, charges, strict=True)
+    ]
+    # the kernel reads the transitions by column (see `_kernels._propagate`)
+    phi_t = np.ascontiguousarray(np.array([t[0] for t in tables]).transpose(0, 1, 3, 2))
+    if supply >= 0:  # it does not move: its row exactly (expm's is not)
+        phi_t[:, :, :, supply] = 0.0
+        phi_t[:, :, supply, supply] = 1.0
+    forms = np.ascontiguousarray(np.array([t[2] for t in tables]))
+    active = np.any(forms != 0.0, axis=(1, 3, 4))  # by table and flow
+    stacked = (phi_t, np.ascontiguousarray(np.array([t[1] for t in tables])), forms, active)
+    _remember(_STACKED_CACHE, key, stacked, _STACKED_CACHE_SIZE)
+    return stacked
+
+
+def _remember(cache: dict[Any, Any], key: Any, value: Any, size: int) -> None:
+    """``cache[key] = value``, the oldest entry dropped first if ``cache`` holds ``size``."""
+    if len(cache) >= size:
+        cache.pop(next(iter(cache)))
+    cache[key] = value
 
 
 def _level_tables(
@@ -603,19 +656,10 @@ class CircuitSimulator:
                 )
                 weights.append(model.flow_weights[m])
                 charges.append(model.charge_rows[m])
-        tables = [
-            _cached_level_tables(system, weight, charge, sub_s, levels)
-            for system, weight, charge in zip(systems, weights, charges, strict=True)
-        ]
-        # the kernel reads the transitions by column (see `_kernels._propagate`)
-        self._phi_t = np.ascontiguousarray(np.array([t[0] for t in tables]).transpose(0, 1, 3, 2))
         self._supply = int(model.constants[CC_SUPPLY])  # the sensor node's supply state, -1 none
-        if self._supply >= 0:  # it does not move: its row exactly (expm's is not)
-            self._phi_t[:, :, :, self._supply] = 0.0
-            self._phi_t[:, :, self._supply, self._supply] = 1.0
-        self._charge = np.ascontiguousarray(np.array([t[1] for t in tables]))
-        self._forms = np.ascontiguousarray(np.array([t[2] for t in tables]))
-        self._active = np.any(self._forms != 0.0, axis=(1, 3, 4))  # by table and flow
+        self._phi_t, self._charge, self._forms, self._active = _stacked_tables(
+            systems, weights, charges, sub_s, levels, self._supply
+        )
         cond_level = COND_LEVEL if hysteresis else 0
         beside = [max(ring_level, cond_level)] * (len(model.systems) - 5)  # the parallel ring's modes 5-8
         solved = np.array([0, cond_level, cond_level, ring_level, ring_level, *beside], dtype=np.int64)
